@@ -1,0 +1,11 @@
+//! flexsweep: at which speeds does a light arm stop behaving like a rigid one?
+//!
+//! Data flows one way: [`config`] -> scenario ([`arm`], [`trajectory`], actuation) ->
+//! [`simulate`] on an [`integrate`] method -> [`metrics`] and the speed-domain label.
+
+pub mod arm;
+pub mod config;
+pub mod integrate;
+pub mod metrics;
+pub mod simulate;
+pub mod trajectory;
