@@ -7,5 +7,6 @@ pub mod arm;
 pub mod config;
 pub mod integrate;
 pub mod metrics;
+pub mod output;
 pub mod simulate;
 pub mod trajectory;

@@ -7,6 +7,8 @@ pub mod modes;
 
 pub use chain::{Chain, Workspace};
 
+use crate::config::ArmConfig;
+
 
 /// One link's physical parameters (SI units).
 #[derive(Debug, Clone, PartialEq)]
@@ -75,6 +77,45 @@ pub struct ArmParams {
 }
 
 impl ArmParams {
+    pub fn from_config(c: &ArmConfig) -> Self {
+        let links: Vec<LinkParams> = c
+            .links
+            .iter()
+            .map(|l| LinkParams {
+                length: l.length,
+                e_modulus: l.e_modulus,
+                i_area: l.i_area,
+                rho: l.rho,
+                area: l.area,
+                elements: l.elements,
+                modes: l.modes,
+                zeta: l.zeta,
+                outer_fibre: l.outer_fibre,
+                yield_strength: l.yield_strength,
+            })
+            .collect();
+        let joints = c
+            .joints
+            .iter()
+            .map(|j| JointParams {
+                kf: j.kf,
+                friction: j.friction,
+                motor_mass: j.motor_mass,
+                motor_inertia: j.motor_inertia,
+                hub_inertia: j.hub_inertia,
+            })
+            .collect();
+        let last_mass = links.last().map(LinkParams::mass).unwrap_or(0.0);
+        ArmParams {
+            g: c.g,
+            foreshortening: c.foreshortening,
+            payload_mass: c.payload_ratio * last_mass,
+            payload_inertia: c.payload_inertia,
+            links,
+            joints,
+        }
+    }
+
     /// Point mass and rotary inertia carried at the tip of link `i`: the next joint's motor,
     /// or the payload for the last link.
     pub fn tip_load(&self, i: usize) -> (f64, f64) {

@@ -1,0 +1,120 @@
+//! What a person reads and a program parses: metrics tables, time-series CSV, frequency
+//! tables. It formats results and never computes physics.
+
+use crate::metrics::{DomainDecision, Metrics};
+use crate::simulate::{ModelRun, Outcome};
+use std::fmt::Write as _;
+use std::io::Write;
+
+/// Header of the series CSV: `model,t`, per joint `q_ref_j,q_j,qd_j,tau_j`,
+/// `tip_x,tip_y,tip_ref_x,tip_ref_y`, per link `defl_j`.
+pub fn series_header(n: usize) -> Vec<String> {
+    let mut h = vec!["model".to_string(), "t".to_string()];
+    for j in 1..=n {
+        for name in ["q_ref", "q", "qd", "tau"] {
+            h.push(format!("{name}_{j}"));
+        }
+    }
+    h.extend(["tip_x", "tip_y", "tip_ref_x", "tip_ref_y"].map(String::from));
+    h.extend((1..=n).map(|j| format!("defl_{j}")));
+    h
+}
+
+/// Write the series of every run that has one (rows of all models, one after the other).
+pub fn write_series<W: Write>(out: W, n: usize, runs: &[ModelRun]) -> csv::Result<()> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(series_header(n))?;
+    for run in runs {
+        let Some(series) = &run.series else { continue };
+        for s in &series.rows {
+            let mut rec = vec![run.model.clone(), fmt_num(s.t)];
+            for j in 0..n {
+                rec.extend([s.q_ref[j], s.q[j], s.qd[j], s.tau[j]].map(fmt_num));
+            }
+            rec.extend([s.tip[0], s.tip[1], s.tip_ref[0], s.tip_ref[1]].map(fmt_num));
+            rec.extend(s.defl.iter().map(|d| fmt_num(*d)));
+            w.write_record(&rec)?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Shortest text that reads back as the same f64 (Rust's `Display` round-trips).
+pub fn fmt_num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        String::new()
+    }
+}
+
+/// A readable per-model metrics table.
+pub fn metrics_table(runs: &[ModelRun]) -> String {
+    let mut out = String::new();
+    for run in runs {
+        let _ = writeln!(
+            out,
+            "model {}  ({} steps, dt {}, omega_max {:.1} rad/s)",
+            run.model,
+            run.stats.steps,
+            run.stats
+                .dt
+                .map(|d| format!("{d:.3e} s"))
+                .unwrap_or_else(|| "adaptive".into()),
+            run.stats.omega_max
+        );
+        match (&run.outcome, &run.metrics) {
+            (Outcome::Diverged { t, reason }, _) => {
+                let _ = writeln!(out, "  DIVERGED at t = {t:.6} s: {reason}");
+            }
+            (Outcome::Completed, Some(m)) => write_metrics(&mut out, m),
+            (Outcome::Completed, None) => {}
+        }
+    }
+    out
+}
+
+fn write_metrics(out: &mut String, m: &Metrics) {
+    let n = m.err_max.len();
+    let _ = writeln!(
+        out,
+        "  {:<6} {:>12} {:>9} {:>11} {:>11} {:>11} {:>11} {:>12}",
+        "joint", "err_max rad", "err_pct", "paper_err%", "tau_peak Nm", "tau_rms Nm", "defl_max m", "stress_max Pa"
+    );
+    for j in 0..n {
+        let _ = writeln!(
+            out,
+            "  {:<6} {:>12.4e} {:>9.4} {:>11.4} {:>11.4} {:>11.4} {:>11.3e} {:>12.3e}{}",
+            j + 1,
+            m.err_max[j],
+            m.err_pct[j],
+            m.paper_err[j],
+            m.tau_peak[j],
+            m.tau_rms[j],
+            m.defl_max[j],
+            m.stress_max[j],
+            if m.yielded[j] { "  YIELDED" } else { "" }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "  tip_err_max {:.4e} m, tip_err_tf {:.4e} m, energy {:.4} J",
+        m.tip_err_max, m.tip_err_tf, m.energy
+    );
+    if let Some(r) = m.residual_amp {
+        let settle = match (m.settled, m.settle_time) {
+            (Some(true), Some(t)) => format!("{t:.4} s"),
+            _ => "not settled".into(),
+        };
+        let _ = writeln!(out, "  residual_amp {r:.4e} m, settle_time {settle}");
+    }
+}
+
+/// The domain label and the numbers behind it.
+pub fn domain_line(d: &DomainDecision, metric: &str, eps: f64) -> String {
+    format!(
+        "speed domain: {}  (d_RR = {:.4}, d_RF = {:.4} on {metric}, eps = {eps}; e_RR = {:.4} %, e_RF = {:.4} %, e_FF = {:.4} %)",
+        d.domain, d.d_rr, d.d_rf, d.e_rr, d.e_rf, d.e_ff
+    )
+}

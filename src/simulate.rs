@@ -1,0 +1,645 @@
+//! One simulation of one model of a scenario: actuation mode, initial state, step choice,
+//! sampling, metrics. It ties the arm to an integrator and knows nothing of sweeps or backends.
+
+use crate::arm::{modes, ArmParams, Chain, Workspace};
+use crate::config::{self, Config};
+use crate::integrate::{integrate, Control, Method, OdeSystem, RhsError};
+use crate::metrics::{Metrics, MetricsAccumulator, Sample};
+use crate::trajectory::{Trajectory, TrajectoryError, TrapezoidSpec};
+use nalgebra::DMatrix;
+
+/// How the joints are driven.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Actuation {
+    /// `tau = tau_ref(t)`, the rigid model's inverse dynamics (the paper)
+    OpenLoop,
+    /// `tau = tau_ref + K_p (q_ref - q) + K_d (qd_ref - qd)`, gains per joint
+    Pd { kp: Vec<f64>, kd: Vec<f64> },
+    /// joints follow `q_ref` exactly; the servo torques are an output
+    Prescribed,
+}
+
+/// Initial elastic state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Initial {
+    /// elastic coordinates in equilibrium under gravity with the joints held at `q_start`
+    Static,
+    /// elastic coordinates zero (the paper's likely choice)
+    Undeformed,
+}
+
+/// Step choice of the fixed-step method.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepSize {
+    Fixed(f64),
+    /// `dt = safety / omega_max` of the linearised model at `t = 0`
+    Auto { safety: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    Rk4(StepSize),
+    Dopri5 { rtol: f64, atol: f64 },
+}
+
+/// Everything but the model string: one point of a sweep.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub arm: ArmParams,
+    pub trajectory: Trajectory,
+    pub actuation: Actuation,
+    pub integrator: Integrator,
+    pub initial: Initial,
+    /// s; the horizon (>= 0); metrics of the move use `[0, min(t_f, t_end)]`
+    pub t_end: f64,
+    /// s; series sampling interval, also a step boundary
+    pub sample_dt: f64,
+    pub max_steps: usize,
+    /// m; tip band for the settling time
+    pub settle_band: f64,
+}
+
+/// Why a run produced no metrics. A diverged run is an outcome, not an error.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Static(#[from] modes::StaticError),
+    #[error("model `{model}` has {got} links but the arm has {want}")]
+    ModelLength {
+        model: String,
+        got: usize,
+        want: usize,
+    },
+    #[error("model `{0}`: only the letters R (rigid) and F (flexible) are allowed")]
+    ModelLetters(String),
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Completed,
+    /// NaN/Inf, a singular mass matrix, a runaway state, or too many steps: metrics are void
+    Diverged { t: f64, reason: String },
+}
+
+/// What the run chose and spent.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunStats {
+    /// rad/s, highest frequency of the linearised model at t = 0 (0 when not computed)
+    pub omega_max: f64,
+    /// s, the largest RK4 step (None for Dormand-Prince)
+    pub dt: Option<f64>,
+    pub steps: usize,
+    pub rejected: usize,
+    pub rhs_evals: usize,
+}
+
+/// The time series of one run: one row per sample (`t` every `sample_dt`, and `t_f`, `t_end`).
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    pub rows: Vec<Sample>,
+}
+
+/// Result of one simulated model.
+#[derive(Debug, Clone)]
+pub struct ModelRun {
+    pub model: String,
+    pub flexible: Vec<bool>,
+    pub outcome: Outcome,
+    /// None when diverged
+    pub metrics: Option<Metrics>,
+    pub stats: RunStats,
+    pub series: Option<Series>,
+}
+
+/// Parse a model string (`RF`, `FF`, `RRF`, ...) against the arm's number of links.
+pub fn parse_model(model: &str, n_links: usize) -> Result<Vec<bool>, SimError> {
+    let flags: Option<Vec<bool>> = model
+        .chars()
+        .map(|c| match c {
+            'R' | 'r' => Some(false),
+            'F' | 'f' => Some(true),
+            _ => None,
+        })
+        .collect();
+    let flags = flags.ok_or_else(|| SimError::ModelLetters(model.to_string()))?;
+    if flags.len() != n_links {
+        return Err(SimError::ModelLength {
+            model: model.to_string(),
+            got: flags.len(),
+            want: n_links,
+        });
+    }
+    Ok(flags)
+}
+
+/// A state far outside anything the model describes: a joint error above this (rad), or an
+/// elastic tip deflection larger than the link itself, is a runaway.
+const RUNAWAY_JOINT_ERROR: f64 = 50.0;
+
+/// The arm as an ODE `y' = f(t, y)`: `y = [x, xd]`, or `[e, ed]` in prescribed mode.
+#[derive(Clone)]
+struct ArmOde<'a> {
+    chain: &'a Chain,
+    rigid: &'a Chain,
+    traj: &'a Trajectory,
+    actuation: &'a Actuation,
+    ws: Workspace,
+    ws_rigid: Workspace,
+    m: DMatrix<f64>,
+    m_rigid: DMatrix<f64>,
+    bias: Vec<f64>,
+    bias_rigid: Vec<f64>,
+    forces: Vec<f64>,
+    x: Vec<f64>,
+    xd: Vec<f64>,
+    xdd: Vec<f64>,
+    q_ref: Vec<f64>,
+    qd_ref: Vec<f64>,
+    qdd_ref: Vec<f64>,
+    tau: Vec<f64>,
+}
+
+impl<'a> ArmOde<'a> {
+    fn new(chain: &'a Chain, rigid: &'a Chain, traj: &'a Trajectory, act: &'a Actuation) -> Self {
+        let (n, nq) = (chain.ndof, chain.n_joints);
+        ArmOde {
+            chain,
+            rigid,
+            traj,
+            actuation: act,
+            ws: chain.workspace(),
+            ws_rigid: rigid.workspace(),
+            m: DMatrix::zeros(n, n),
+            m_rigid: DMatrix::zeros(nq, nq),
+            bias: vec![0.0; n],
+            bias_rigid: vec![0.0; nq],
+            forces: vec![0.0; n],
+            x: vec![0.0; n],
+            xd: vec![0.0; n],
+            xdd: vec![0.0; n],
+            q_ref: vec![0.0; nq],
+            qd_ref: vec![0.0; nq],
+            qdd_ref: vec![0.0; nq],
+            tau: vec![0.0; nq],
+        }
+    }
+
+    fn prescribed(&self) -> bool {
+        matches!(self.actuation, Actuation::Prescribed)
+    }
+
+    /// Reference and feedforward torque at `t` (rigid inverse dynamics, evaluated, never
+    /// interpolated).
+    fn reference(&mut self, t: f64) {
+        self.traj
+            .eval(t, &mut self.q_ref, &mut self.qd_ref, &mut self.qdd_ref);
+        self.rigid.inverse_dynamics(
+            &self.q_ref,
+            &self.qd_ref,
+            &self.qdd_ref,
+            &mut self.tau,
+            &mut self.m_rigid,
+            &mut self.bias_rigid,
+            &mut self.ws_rigid,
+        );
+    }
+
+    /// Full coordinates and accelerations at `(t, y)`; leaves `tau` holding the joint torques
+    /// (applied, or the servo's in prescribed mode).
+    fn evaluate(&mut self, t: f64, y: &[f64]) -> Result<(), RhsError> {
+        self.reference(t);
+        let (n, nq) = (self.chain.ndof, self.chain.n_joints);
+        if self.prescribed() {
+            let ne = n - nq;
+            self.x[..nq].copy_from_slice(&self.q_ref);
+            self.xd[..nq].copy_from_slice(&self.qd_ref);
+            self.x[nq..].copy_from_slice(&y[..ne]);
+            self.xd[nq..].copy_from_slice(&y[ne..]);
+        } else {
+            self.x.copy_from_slice(&y[..n]);
+            self.xd.copy_from_slice(&y[n..]);
+            if let Actuation::Pd { kp, kd } = self.actuation {
+                for j in 0..nq {
+                    self.tau[j] += kp[j] * (self.q_ref[j] - self.x[j])
+                        + kd[j] * (self.qd_ref[j] - self.xd[j]);
+                }
+            }
+        }
+        self.chain
+            .mass_and_bias(&self.x, &self.xd, &mut self.m, &mut self.bias, &mut self.ws);
+        let tau_applied: &[f64] = if self.prescribed() {
+            &[0.0; 4][..nq]
+        } else {
+            &self.tau
+        };
+        self.chain
+            .applied_forces(&self.x, &self.xd, tau_applied, &mut self.forces);
+        for a in 0..n {
+            self.forces[a] -= self.bias[a];
+        }
+        if self.prescribed() {
+            // M_ee edd = f_e - M_eq qdd_ref; then the servo torque closes the joint rows.
+            let ne = n - nq;
+            let mut mee = self.m.view((nq, nq), (ne, ne)).into_owned();
+            for a in 0..ne {
+                let mut r = self.forces[nq + a];
+                for j in 0..nq {
+                    r -= self.m[(nq + a, j)] * self.qdd_ref[j];
+                }
+                self.xdd[nq + a] = r;
+            }
+            cholesky_solve(mee.as_mut_slice(), ne, &mut self.xdd[nq..])
+                .map_err(|p| RhsError(format!("elastic mass matrix not positive definite (pivot {p})")))?;
+            self.xdd[..nq].copy_from_slice(&self.qdd_ref);
+            for j in 0..nq {
+                let mut t = -self.forces[j];
+                for b in 0..n {
+                    t += self.m[(j, b)] * self.xdd[b];
+                }
+                self.tau[j] = t;
+            }
+        } else {
+            self.xdd.copy_from_slice(&self.forces);
+            cholesky_solve(self.m.as_mut_slice(), n, &mut self.xdd)
+                .map_err(|p| RhsError(format!("mass matrix not positive definite (pivot {p})")))?;
+        }
+        Ok(())
+    }
+
+    /// Fill a sample at `(t, y)`: needs one evaluation (torques of prescribed mode need `edd`).
+    fn sample(&mut self, t: f64, y: &[f64], s: &mut Sample) -> Result<(), RhsError> {
+        self.evaluate(t, y)?;
+        let nq = self.chain.n_joints;
+        s.t = t;
+        s.q_ref.copy_from_slice(&self.q_ref);
+        s.q.copy_from_slice(&self.x[..nq]);
+        s.qd.copy_from_slice(&self.xd[..nq]);
+        s.tau.copy_from_slice(&self.tau);
+        let tip = self.chain.tip_and_deflections(&self.x, &mut s.defl);
+        s.tip = [tip.x, tip.y];
+        let mut scratch = [0.0; 4];
+        let r = self.rigid.tip_and_deflections(&self.q_ref, &mut scratch[..nq]);
+        s.tip_ref = [r.x, r.y];
+        self.chain.stresses(&self.x, &mut s.stress);
+        Ok(())
+    }
+}
+
+impl OdeSystem for ArmOde<'_> {
+    fn dim(&self) -> usize {
+        if self.prescribed() {
+            2 * (self.chain.ndof - self.chain.n_joints)
+        } else {
+            2 * self.chain.ndof
+        }
+    }
+
+    fn rhs(&mut self, t: f64, y: &[f64], dydt: &mut [f64]) -> Result<(), RhsError> {
+        self.evaluate(t, y)?;
+        let (n, nq) = (self.chain.ndof, self.chain.n_joints);
+        if self.prescribed() {
+            let ne = n - nq;
+            dydt[..ne].copy_from_slice(&y[ne..]);
+            dydt[ne..].copy_from_slice(&self.xdd[nq..]);
+        } else {
+            dydt[..n].copy_from_slice(&y[n..]);
+            dydt[n..].copy_from_slice(&self.xdd);
+        }
+        Ok(())
+    }
+}
+
+/// In-place Cholesky factorisation and solve of a small symmetric positive definite system,
+/// column-major `a` (n x n, overwritten), `b` overwritten by the solution. Err(pivot index)
+/// when not positive definite.
+// GPU twin: the WGSL kernel's Cholesky must change together with this one.
+pub fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), usize> {
+    for j in 0..n {
+        let mut d = a[j + j * n];
+        for k in 0..j {
+            d -= a[j + k * n] * a[j + k * n];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return Err(j);
+        }
+        let d = d.sqrt();
+        a[j + j * n] = d;
+        for i in (j + 1)..n {
+            let mut s = a[i + j * n];
+            for k in 0..j {
+                s -= a[i + k * n] * a[j + k * n];
+            }
+            a[i + j * n] = s / d;
+        }
+    }
+    // L y = b, then L^T x = y
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i + k * n] * b[k];
+        }
+        b[i] = s / a[i + i * n];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= a[k + i * n] * b[k];
+        }
+        b[i] = s / a[i + i * n];
+    }
+    Ok(())
+}
+
+/// Why a configuration does not make a scenario (beyond what the config validation catches).
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("trajectory: {0}")]
+    Trajectory(#[from] TrajectoryError),
+    #[error("actuation.{name}: give one value or one per joint ({n_joints}), got {got}")]
+    Gains {
+        name: &'static str,
+        n_joints: usize,
+        got: usize,
+    },
+}
+
+impl Scenario {
+    /// Build the scenario a validated config describes.
+    pub fn from_config(cfg: &Config) -> Result<Scenario, ScenarioError> {
+        let arm = ArmParams::from_config(&cfg.arm);
+        let n = arm.links.len();
+        let t = &cfg.trajectory;
+        let trajectory = match t.profile {
+            config::Profile::Trapezoidal => Trajectory::trapezoidal(
+                &t.q_start,
+                &t.q_end,
+                &TrapezoidSpec {
+                    vm: t.vm.as_ref().map(|v| v.to_vec()),
+                    t_acc: t.t_acc.as_ref().map(|v| v.to_vec()),
+                    t_f: t.t_f.as_ref().map(|v| v.to_vec()),
+                },
+            )?,
+            config::Profile::Quintic => {
+                let t_f = t.t_f.as_ref().map(|v| v.to_vec()).unwrap_or_default();
+                let t_f = t_f.iter().copied().fold(f64::NAN, f64::max);
+                Trajectory::quintic(&t.q_start, &t.q_end, t_f)?
+            }
+            config::Profile::Table => {
+                let file = t.file.clone().unwrap_or_default();
+                Trajectory::from_table_csv(&cfg.base_dir.join(file))?
+            }
+        };
+        let gains = |name: &'static str, v: &Option<config::OneOrMany>| {
+            let v = v.as_ref().map(|v| v.to_vec()).unwrap_or_else(|| vec![0.0]);
+            match v.len() {
+                1 => Ok(vec![v[0]; n]),
+                k if k == n => Ok(v),
+                got => Err(ScenarioError::Gains {
+                    name,
+                    n_joints: n,
+                    got,
+                }),
+            }
+        };
+        let a = &cfg.actuation;
+        let actuation = match a.mode {
+            config::ActuationMode::OpenLoop => Actuation::OpenLoop,
+            config::ActuationMode::Pd => Actuation::Pd {
+                kp: gains("kp", &a.kp)?,
+                kd: gains("kd", &a.kd)?,
+            },
+            config::ActuationMode::Prescribed => Actuation::Prescribed,
+        };
+        let s = &cfg.simulation;
+        let integrator = match s.integrator {
+            config::IntegratorKind::Rk4 => Integrator::Rk4(match s.dt {
+                config::StepSize::Fixed(dt) => StepSize::Fixed(dt),
+                config::StepSize::Auto(_) => StepSize::Auto {
+                    safety: s.dt_safety,
+                },
+            }),
+            config::IntegratorKind::Dopri5 => Integrator::Dopri5 {
+                rtol: s.rtol,
+                atol: s.atol,
+            },
+        };
+        Ok(Scenario {
+            t_end: s.t_end.unwrap_or(trajectory.t_f()),
+            arm,
+            trajectory,
+            actuation,
+            integrator,
+            initial: match s.initial {
+                config::InitialState::Static => Initial::Static,
+                config::InitialState::Undeformed => Initial::Undeformed,
+            },
+            sample_dt: s.sample_dt,
+            max_steps: s.max_steps,
+            settle_band: cfg.metrics.settle_band,
+        })
+    }
+
+    /// Model strings from the base: `R` rigid, `F` flexible.
+    pub fn simulate(&self, model: &str, record_series: bool) -> Result<ModelRun, SimError> {
+        let flexible = parse_model(model, self.arm.links.len())?;
+        let chain = Chain::new(&self.arm, &flexible);
+        let rigid = Chain::new(&self.arm, &vec![false; flexible.len()]);
+        self.simulate_chain(model, flexible, &chain, &rigid, record_series)
+    }
+
+    /// The initial coordinates `x0` of `chain` at `q_start`.
+    pub fn initial_coordinates(&self, chain: &Chain) -> Result<Vec<f64>, SimError> {
+        let q0 = self.trajectory.q_start();
+        Ok(match self.initial {
+            Initial::Static => modes::static_equilibrium(chain, q0)?,
+            Initial::Undeformed => {
+                let mut x = vec![0.0; chain.ndof];
+                x[..q0.len()].copy_from_slice(q0);
+                x
+            }
+        })
+    }
+
+    /// The fixed step RK4 would use for `chain` starting at `x0`, and the `omega_max` behind it.
+    pub fn step_for(&self, chain: &Chain, x0: &[f64]) -> (f64, f64) {
+        let omega = if matches!(self.actuation, Actuation::Prescribed) {
+            modes::linearised_frequencies(chain, x0, true)
+                .last()
+                .copied()
+                .unwrap_or(0.0)
+        } else {
+            modes::omega_max(chain, x0)
+        };
+        let dt = match self.integrator {
+            Integrator::Rk4(StepSize::Fixed(dt)) => dt,
+            Integrator::Rk4(StepSize::Auto { safety }) if omega > 0.0 => safety / omega,
+            _ => self.sample_dt,
+        };
+        (dt.min(self.sample_dt), omega)
+    }
+
+    /// Step boundaries: the reference's kinks, every sample time, `t_f` and `t_end`. Kink
+    /// times are kept bit-exact (a sample time within 1e-12 of a kink yields to it) because the
+    /// one-sided reference at a kink is chosen by exact comparison.
+    pub fn stops(&self) -> Vec<f64> {
+        let tol = |t: f64| 1e-12 * (1.0 + t.abs());
+        let mut stops = self.trajectory.kinks();
+        stops.push(self.trajectory.t_f());
+        stops.retain(|t| *t >= 0.0 && *t <= self.t_end);
+        let k_max = (self.t_end / self.sample_dt + 1e-9).floor() as usize;
+        let extra: Vec<f64> = (0..=k_max)
+            .map(|k| k as f64 * self.sample_dt)
+            .chain(std::iter::once(self.t_end))
+            .filter(|t| *t <= self.t_end && !stops.iter().any(|k| (k - t).abs() <= tol(*t)))
+            .collect();
+        stops.extend(extra);
+        stops.sort_by(f64::total_cmp);
+        stops.dedup_by(|a, b| (*a - *b).abs() <= tol(*b));
+        stops
+    }
+
+    fn is_sample_time(&self, t: f64) -> bool {
+        let k = (t / self.sample_dt).round();
+        (t - k * self.sample_dt).abs() <= 1e-9 * self.sample_dt
+            || (t - self.trajectory.t_f()).abs() <= 1e-12 * (1.0 + t)
+            || (t - self.t_end).abs() <= 1e-12 * (1.0 + t)
+    }
+
+    /// Simulate with prebuilt chains (a sweep builds them once per point and model).
+    pub fn simulate_chain(
+        &self,
+        model: &str,
+        flexible: Vec<bool>,
+        chain: &Chain,
+        rigid: &Chain,
+        record_series: bool,
+    ) -> Result<ModelRun, SimError> {
+        let x0 = self.initial_coordinates(chain)?;
+        let (dt, omega_max) = self.step_for(chain, &x0);
+        let mut ode = ArmOde::new(chain, rigid, &self.trajectory, &self.actuation);
+        let mut probe = ode.clone();
+        let (n, nq) = (chain.ndof, chain.n_joints);
+        let mut y = vec![0.0; ode.dim()];
+        if ode.prescribed() {
+            y[..n - nq].copy_from_slice(&x0[nq..]);
+        } else {
+            y[..n].copy_from_slice(&x0);
+        }
+        let method = match self.integrator {
+            Integrator::Rk4(_) => Method::Rk4 { dt },
+            Integrator::Dopri5 { rtol, atol } => Method::DormandPrince {
+                rtol,
+                atol,
+                h_max: None,
+            },
+        };
+        let yields: Vec<Option<f64>> = chain.links.iter().map(|l| l.yield_strength).collect();
+        let mut acc = MetricsAccumulator::new(
+            self.trajectory.q_start(),
+            self.trajectory.q_end(),
+            self.trajectory.t_f().min(self.t_end),
+            self.t_end,
+            self.settle_band,
+            yields,
+        );
+        let mut sample = Sample::new(nq);
+        let mut series = record_series.then(Series::default);
+        let lengths: Vec<f64> = chain.links.iter().map(|l| l.length).collect();
+        let stops = self.stops();
+        let result = integrate(
+            &method,
+            &mut ode,
+            0.0,
+            self.t_end,
+            &mut y,
+            &stops,
+            self.max_steps,
+            |t, y, at_stop| {
+                if let Err(e) = probe.sample(t, y, &mut sample) {
+                    return Control::Stop(e.0);
+                }
+                for j in 0..nq {
+                    if (sample.q[j] - sample.q_ref[j]).abs() > RUNAWAY_JOINT_ERROR {
+                        return Control::Stop(format!(
+                            "runaway: joint {} is {:.3} rad off its reference",
+                            j + 1,
+                            sample.q[j] - sample.q_ref[j]
+                        ));
+                    }
+                    if sample.defl[j].abs() > lengths[j] {
+                        return Control::Stop(format!(
+                            "runaway: link {} deflects {:.3} m, more than its length",
+                            j + 1,
+                            sample.defl[j]
+                        ));
+                    }
+                }
+                acc.observe(&sample);
+                if let Some(series) = series.as_mut() {
+                    if at_stop && self.is_sample_time(t) {
+                        series.rows.push(sample.clone());
+                    }
+                }
+                Control::Continue
+            },
+        );
+        let mut stats = RunStats {
+            omega_max,
+            dt: matches!(self.integrator, Integrator::Rk4(_)).then_some(dt),
+            ..Default::default()
+        };
+        let (outcome, metrics) = match result {
+            Ok(s) => {
+                stats.steps = s.steps;
+                stats.rejected = s.rejected;
+                stats.rhs_evals = s.rhs_evals;
+                (Outcome::Completed, Some(acc.finish()))
+            }
+            Err(e) => (
+                Outcome::Diverged {
+                    t: e.t().unwrap_or(f64::NAN),
+                    reason: e.to_string(),
+                },
+                None,
+            ),
+        };
+        Ok(ModelRun {
+            model: model.to_string(),
+            flexible,
+            outcome,
+            metrics,
+            stats,
+            series,
+        })
+    }
+}
+
+/// `dt = 0.2 / omega_max`: MODEL.md measured RK4 on this arm accurate near 0.2/omega_max
+/// while it is stable up to 2.83/omega_max; `auto` aims at accuracy, not stability.
+pub const DEFAULT_DT_SAFETY: f64 = 0.2;
+
+
+/// The model strings the speed-domain rule needs for an `n`-link arm: all rigid, rigid but
+/// the last link, all flexible (`RR`, `RF`, `FF` for two links).
+pub fn domain_models(n: usize) -> [String; 3] {
+    let rigid = "R".repeat(n);
+    let semi = format!("{}F", "R".repeat(n.saturating_sub(1)));
+    [rigid, semi, "F".repeat(n)]
+}
+
+/// The speed-domain decision when the three models it needs are among `runs` and completed.
+pub fn domain_of(
+    runs: &[ModelRun],
+    n_links: usize,
+    metric: crate::metrics::DomainMetric,
+    eps: f64,
+) -> Option<crate::metrics::DomainDecision> {
+    let [r, s, f] = domain_models(n_links);
+    let find = |name: &str| {
+        runs.iter()
+            .find(|run| run.model.eq_ignore_ascii_case(name))
+            .and_then(|run| run.metrics.as_ref())
+    };
+    Some(crate::metrics::classify(find(&r)?, find(&s)?, find(&f)?, metric, eps))
+}
