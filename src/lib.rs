@@ -3,6 +3,9 @@
 //! Data flows one way: [`config`] -> scenario ([`arm`], [`trajectory`], actuation) ->
 //! [`simulate`] on an [`integrate`] method -> [`metrics`] and the speed-domain label.
 
+// Numeric kernels are index loops on purpose: they read like their WGSL twins.
+#![allow(clippy::needless_range_loop)]
+
 pub mod arm;
 pub mod config;
 pub mod integrate;

@@ -55,7 +55,7 @@ impl Failure {
     }
 }
 
-fn load(file: &PathBuf, sets: &[String]) -> Result<Config, Failure> {
+fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> {
     let sets = sets
         .iter()
         .map(|s| parse_set(s))
@@ -80,7 +80,7 @@ fn main() -> ExitCode {
 }
 
 fn run_simulate(
-    file: &PathBuf,
+    file: &std::path::Path,
     models: &[String],
     sets: &[String],
     series: Option<PathBuf>,
@@ -116,7 +116,7 @@ fn run_simulate(
     Ok(())
 }
 
-fn run_modes(file: &PathBuf, sets: &[String]) -> Result<(), Failure> {
+fn run_modes(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {
     let cfg = load(file, sets)?;
     let scenario = Scenario::from_config(&cfg).map_err(Failure::input)?;
     let arm = &scenario.arm;

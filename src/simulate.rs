@@ -147,9 +147,7 @@ struct ArmOde<'a> {
     ws: Workspace,
     ws_rigid: Workspace,
     m: DMatrix<f64>,
-    m_rigid: DMatrix<f64>,
     bias: Vec<f64>,
-    bias_rigid: Vec<f64>,
     forces: Vec<f64>,
     x: Vec<f64>,
     xd: Vec<f64>,
@@ -171,9 +169,7 @@ impl<'a> ArmOde<'a> {
             ws: chain.workspace(),
             ws_rigid: rigid.workspace(),
             m: DMatrix::zeros(n, n),
-            m_rigid: DMatrix::zeros(nq, nq),
             bias: vec![0.0; n],
-            bias_rigid: vec![0.0; nq],
             forces: vec![0.0; n],
             x: vec![0.0; n],
             xd: vec![0.0; n],
@@ -199,8 +195,6 @@ impl<'a> ArmOde<'a> {
             &self.qd_ref,
             &self.qdd_ref,
             &mut self.tau,
-            &mut self.m_rigid,
-            &mut self.bias_rigid,
             &mut self.ws_rigid,
         );
     }

@@ -57,15 +57,13 @@ fn rigid_inverse_dynamics_matches_closed_form_two_link() {
     let arm = paper_arm();
     let rr = Chain::new(&arm, &[false, false]);
     let mut ws = rr.workspace();
-    let mut m = DMatrix::zeros(2, 2);
-    let mut bias = vec![0.0; 2];
     let mut tau = vec![0.0; 2];
     for &(q, qd, qdd) in &[
         ([0.3, -0.7], [1.2, 2.5], [3.0, -4.0]),
         ([1.1, 0.4], [-2.0, 0.5], [0.0, 7.0]),
         ([0.0, 0.0], [0.0, 0.0], [0.0, 0.0]),
     ] {
-        rr.inverse_dynamics(&q, &qd, &qdd, &mut tau, &mut m, &mut bias, &mut ws);
+        rr.inverse_dynamics(&q, &qd, &qdd, &mut tau, &mut ws);
         let want = two_link_closed_form(q, qd, qdd, 9.81);
         for j in 0..2 {
             assert!(

@@ -81,6 +81,9 @@ pub struct Workspace {
     joy: Vec<f64>,
     a_phi: Vec<f64>,
     se: Vec<f64>,
+    /// mass matrix and bias of [`Chain::inverse_dynamics`]
+    m: DMatrix<f64>,
+    bias: Vec<f64>,
 }
 
 impl Workspace {
@@ -93,6 +96,8 @@ impl Workspace {
             joy: z.clone(),
             a_phi: z.clone(),
             se: vec![0.0; 64.max(ndof)],
+            m: DMatrix::zeros(ndof, ndof),
+            bias: z,
         }
     }
 }
@@ -298,19 +303,19 @@ impl Chain {
     }
 
     /// Rigid inverse dynamics: `tau = M(q) qdd + bias(q, qd) + k_f q + b qd`. Only meaningful
-    /// for an all-rigid chain (every coordinate a joint); `m`, `bias` are scratch.
+    /// for an all-rigid chain (every coordinate a joint).
     pub fn inverse_dynamics(
         &self,
         q: &[f64],
         qd: &[f64],
         qdd: &[f64],
         tau: &mut [f64],
-        m: &mut DMatrix<f64>,
-        bias: &mut [f64],
         ws: &mut Workspace,
     ) {
         debug_assert!(self.is_rigid());
-        self.mass_and_bias(q, qd, m, bias, ws);
+        let mut m = std::mem::replace(&mut ws.m, DMatrix::zeros(0, 0));
+        let mut bias = std::mem::take(&mut ws.bias);
+        self.mass_and_bias(q, qd, &mut m, &mut bias, ws);
         let n = self.n_joints;
         for a in 0..n {
             let mut t = bias[a] + self.kf[a] * q[a] + self.friction[a] * qd[a];
@@ -319,6 +324,8 @@ impl Chain {
             }
             tau[a] = t;
         }
+        ws.m = m;
+        ws.bias = bias;
     }
 }
 
