@@ -33,7 +33,9 @@ pub enum Initial {
 pub enum StepSize {
     Fixed(f64),
     /// `dt = safety / omega_max` of the linearised model at `t = 0`
-    Auto { safety: f64 },
+    Auto {
+        safety: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,7 +81,10 @@ pub enum SimError {
 pub enum Outcome {
     Completed,
     /// NaN/Inf, a singular mass matrix, a runaway state, or too many steps: metrics are void
-    Diverged { t: f64, reason: String },
+    Diverged {
+        t: f64,
+        reason: String,
+    },
 }
 
 /// What the run chose and spent.
@@ -199,9 +204,9 @@ impl<'a> ArmOde<'a> {
         );
     }
 
-    /// Full coordinates and accelerations at `(t, y)`; leaves `tau` holding the joint torques
-    /// (applied, or the servo's in prescribed mode).
-    fn evaluate(&mut self, t: f64, y: &[f64]) -> Result<(), RhsError> {
+    /// Reference, full coordinates and (outside prescribed mode) the applied joint torques at
+    /// `(t, y)`.
+    fn state_and_torque(&mut self, t: f64, y: &[f64]) {
         self.reference(t);
         let (n, nq) = (self.chain.ndof, self.chain.n_joints);
         if self.prescribed() {
@@ -215,11 +220,18 @@ impl<'a> ArmOde<'a> {
             self.xd.copy_from_slice(&y[n..]);
             if let Actuation::Pd { kp, kd } = self.actuation {
                 for j in 0..nq {
-                    self.tau[j] += kp[j] * (self.q_ref[j] - self.x[j])
-                        + kd[j] * (self.qd_ref[j] - self.xd[j]);
+                    self.tau[j] +=
+                        kp[j] * (self.q_ref[j] - self.x[j]) + kd[j] * (self.qd_ref[j] - self.xd[j]);
                 }
             }
         }
+    }
+
+    /// Full coordinates and accelerations at `(t, y)`; leaves `tau` holding the joint torques
+    /// (applied, or the servo's in prescribed mode).
+    fn evaluate(&mut self, t: f64, y: &[f64]) -> Result<(), RhsError> {
+        self.state_and_torque(t, y);
+        let (n, nq) = (self.chain.ndof, self.chain.n_joints);
         self.chain
             .mass_and_bias(&self.x, &self.xd, &mut self.m, &mut self.bias, &mut self.ws);
         let tau_applied: &[f64] = if self.prescribed() {
@@ -243,8 +255,11 @@ impl<'a> ArmOde<'a> {
                 }
                 self.xdd[nq + a] = r;
             }
-            cholesky_solve(mee.as_mut_slice(), ne, &mut self.xdd[nq..])
-                .map_err(|p| RhsError(format!("elastic mass matrix not positive definite (pivot {p})")))?;
+            cholesky_solve(mee.as_mut_slice(), ne, &mut self.xdd[nq..]).map_err(|p| {
+                RhsError(format!(
+                    "elastic mass matrix not positive definite (pivot {p})"
+                ))
+            })?;
             self.xdd[..nq].copy_from_slice(&self.qdd_ref);
             for j in 0..nq {
                 let mut t = -self.forces[j];
@@ -261,9 +276,14 @@ impl<'a> ArmOde<'a> {
         Ok(())
     }
 
-    /// Fill a sample at `(t, y)`: needs one evaluation (torques of prescribed mode need `edd`).
+    /// Fill a sample at `(t, y)`. Only the prescribed servo torque needs accelerations (a full
+    /// evaluation); open loop and PD need the reference and the state, a quarter of an RK4 step.
     fn sample(&mut self, t: f64, y: &[f64], s: &mut Sample) -> Result<(), RhsError> {
-        self.evaluate(t, y)?;
+        if self.prescribed() {
+            self.evaluate(t, y)?;
+        } else {
+            self.state_and_torque(t, y);
+        }
         let nq = self.chain.n_joints;
         s.t = t;
         s.q_ref.copy_from_slice(&self.q_ref);
@@ -273,7 +293,9 @@ impl<'a> ArmOde<'a> {
         let tip = self.chain.tip_and_deflections(&self.x, &mut s.defl);
         s.tip = [tip.x, tip.y];
         let mut scratch = [0.0; 4];
-        let r = self.rigid.tip_and_deflections(&self.q_ref, &mut scratch[..nq]);
+        let r = self
+            .rigid
+            .tip_and_deflections(&self.q_ref, &mut scratch[..nq]);
         s.tip_ref = [r.x, r.y];
         self.chain.stresses(&self.x, &mut s.stress);
         Ok(())
@@ -613,7 +635,6 @@ impl Scenario {
 /// while it is stable up to 2.83/omega_max; `auto` aims at accuracy, not stability.
 pub const DEFAULT_DT_SAFETY: f64 = 0.2;
 
-
 /// The model strings the speed-domain rule needs for an `n`-link arm: all rigid, rigid but
 /// the last link, all flexible (`RR`, `RF`, `FF` for two links).
 pub fn domain_models(n: usize) -> [String; 3] {
@@ -635,5 +656,11 @@ pub fn domain_of(
             .find(|run| run.model.eq_ignore_ascii_case(name))
             .and_then(|run| run.metrics.as_ref())
     };
-    Some(crate::metrics::classify(find(&r)?, find(&s)?, find(&f)?, metric, eps))
+    Some(crate::metrics::classify(
+        find(&r)?,
+        find(&s)?,
+        find(&f)?,
+        metric,
+        eps,
+    ))
 }
