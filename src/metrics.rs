@@ -313,10 +313,17 @@ pub fn classify(
 ) -> DomainDecision {
     let dist = |a: &Metrics| {
         let (va, vf) = (metric.values(a), metric.values(ff));
-        va.iter()
-            .zip(&vf)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0_f64, |acc, d| if d.is_nan() { f64::NAN } else { acc.max(d) })
+        va.iter().zip(&vf).map(|(x, y)| (x - y).abs()).fold(
+            0.0_f64,
+            // f64::max drops a NaN: keep it, once any joint's distance is undefined.
+            |acc, d| {
+                if d.is_nan() || acc.is_nan() {
+                    f64::NAN
+                } else {
+                    acc.max(d)
+                }
+            },
+        )
     };
     let worst = |m: &Metrics| m.err_pct.iter().fold(0.0_f64, |a, &b| a.max(b));
     let (d_rr, d_rf) = (dist(rr), dist(rf));
