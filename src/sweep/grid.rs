@@ -1,0 +1,1022 @@
+//! Grid expansion: the `[grid]` table of a study read into axes, its points, and the `--set`-style
+//! overrides of each point. It knows TOML values and dotted paths only, nothing of what they mean.
+//!
+//! # The `[grid]` table
+//!
+//! Each key is a dotted parameter path, as `--set` takes it (`trajectory.vm`, `arm.links.1.E`),
+//! where a segment `*` stands for every entry of that array in the scenario
+//! (`arm.links.*.E` sets `arm.links.0.E`, `arm.links.1.E`, ...). Its value is one of
+//!
+//! - a list of values: `trajectory.vm = [3.4558, 4.0841, 4.7124]`, `actuation.mode = ["open_loop", "pd"]`;
+//! - a linear range, both ends included: `{ from = 3.0, to = 5.0, steps = 5 }` (`steps = 1` gives `from`);
+//! - a geometric range: `{ from = 1e9, to = 1e12, steps = 4, log = true }` (`from`, `to` > 0);
+//! - a list with a name for the outputs: `{ values = [1e10, 2e11], name = "E_all" }`; a range may
+//!   carry `name` too.
+//!
+//! A path may be written as one quoted key, `"arm.links.*.E" = [..]`, or with TOML dotted keys,
+//! `arm.links."*".E = [..]`, which TOML turns into nested tables: nested tables under `[grid]` are
+//! walked, their keys joined with `.`, down to a list or to a table that holds `from` or `values`
+//! (or any other axis key); that is an axis. Both spellings give the same grid.
+//!
+//! Two keys at the top of `[grid]` are reserved:
+//!
+//! - `combine = "product"` (the default: every combination) or `"zip"` (the i-th values of all
+//!   axes together; the axes must have equal lengths);
+//! - `sample = { n = 64, seed = 0, method = "lhs" }` draws `n` random points instead. Every axis must
+//!   then be a range `{ from, to }` (`steps` is not needed and is ignored; `log = true` draws
+//!   log-uniformly). `method = "lhs"` (the default) is a Latin hypercube, `"uniform"` independent
+//!   uniform draws. `seed` (default 0) seeds a [`ChaCha8Rng`], so a study is reproducible.
+//!   `sample` and `combine` do not go together.
+//!
+//! # Axis names and order
+//!
+//! An axis is named by the last key of its path (`trajectory.vm` -> `vm`, `arm.links.*.E` -> `E`;
+//! trailing indices are kept, `trajectory.q_end.1` -> `q_end.1`) unless it gives `name`. Two axes
+//! of the same name are an error.
+//!
+//! Axes are in the order the file writes them (the project's `toml` keeps table order,
+//! `preserve_order`): the first axis is the x of the domain map and of the boundaries, the
+//! second its y. Points are row-major: the last axis varies fastest.
+//!
+//! # Sampling, exactly
+//!
+//! So that a seed means the same points for as long as ChaCha8's stream does (whatever `rand`
+//! version is in use), the draws are made here from `next_u64` alone: a uniform `u` in [0, 1) is
+//! `(next_u64 >> 11) * 2^-53`; a permutation is Fisher-Yates from the top, with an unbiased
+//! (rejection) index. Latin hypercube: for each axis in order, a permutation `perm` of the `n`
+//! strata, then for `i` in `0..n` one `u`: point `i` is at `(perm[i] + u) / n` of the range.
+//! Uniform: for each point, one `u` per axis in order (so the first points do not depend on `n`).
+//! A fraction `f` of the range is `from + (to - from) f`, or `from (to / from)^f` when `log = true`.
+
+use std::collections::HashMap;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use toml::{Table, Value};
+
+use crate::config::{set_value, ConfigError};
+
+/// Most values of one axis (`steps`, a list, or `sample.n`); the points of a product may be more.
+pub const MAX_AXIS_VALUES: usize = 1_000_000;
+
+/// Keys of an axis given as a table.
+const AXIS_KEYS: &[&str] = &["from", "to", "steps", "log", "values", "name"];
+/// Keys of `sample`.
+const SAMPLE_KEYS: &[&str] = &["n", "seed", "method"];
+/// Reserved keys at the top of `[grid]`.
+const RESERVED_KEYS: &[&str] = &["combine", "sample"];
+const COMBINE_NAMES: &[&str] = &["product", "zip"];
+const METHOD_NAMES: &[&str] = &["lhs", "uniform"];
+
+/// One swept parameter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// Its column name in outputs.
+    pub name: String,
+    /// The dotted path as written in `[grid]`, possibly with `*` segments.
+    pub path: String,
+    /// Its values, in order. For `sample`, the `n` drawn values: point `i` takes `values[i]`.
+    pub values: Vec<Value>,
+    /// The range it was given as, if it was one (for a log scale in plots, bounds in manifests).
+    pub range: Option<AxisRange>,
+}
+
+/// An axis given as `{ from, to, steps, log }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisRange {
+    pub from: f64,
+    pub to: f64,
+    /// `None` only for a sampled axis that did not give it.
+    pub steps: Option<usize>,
+    /// Geometric spacing (log-uniform draws when sampling).
+    pub log: bool,
+}
+
+impl AxisRange {
+    /// The point at fraction `f` of the way from `from` to `to` (0 <= f <= 1).
+    fn at(&self, f: f64) -> f64 {
+        if self.log {
+            self.from * (self.to / self.from).powf(f)
+        } else {
+            self.from + (self.to - self.from) * f
+        }
+    }
+
+    /// The `steps` values, both ends exact.
+    fn grid_values(&self, steps: usize) -> Vec<f64> {
+        let last = steps - 1;
+        (0..steps)
+            .map(|i| match i {
+                0 => self.from,
+                i if i == last => self.to,
+                // `(to - from) * i / last` rounds once less than `* (i / last)` for whole spans.
+                i if !self.log => self.from + (self.to - self.from) * i as f64 / last as f64,
+                i => self.at(i as f64 / last as f64),
+            })
+            .collect()
+    }
+
+    /// The point at fraction `f`, kept inside the range against rounding at the ends.
+    fn draw_at(&self, f: f64) -> f64 {
+        let (lo, hi) = if self.from <= self.to {
+            (self.from, self.to)
+        } else {
+            (self.to, self.from)
+        };
+        self.at(f).clamp(lo, hi)
+    }
+}
+
+/// How Latin hypercube or uniform points are drawn, see the module docs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum SampleMethod {
+    /// Latin hypercube: each axis's `n` draws fall one in each of `n` equal strata.
+    #[default]
+    Lhs,
+    /// Independent uniform draws.
+    Uniform,
+}
+
+/// How the axes' values make points.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Combine {
+    /// Every combination, row-major, last axis fastest.
+    #[default]
+    Product,
+    /// The i-th values of all axes together.
+    Zip,
+    /// `n` random points; the drawn values are the axes' `values`.
+    Sample {
+        n: usize,
+        seed: u64,
+        method: SampleMethod,
+    },
+}
+
+/// The axes of a sweep and how they combine into points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    /// Sorted by path (see the module docs).
+    pub axes: Vec<Axis>,
+    pub combine: Combine,
+}
+
+impl Grid {
+    /// Read the `[grid]` table. `doc` is the whole scenario document, against whose arrays the
+    /// `*` segments are checked (each must stand for a non-empty array of the scenario).
+    pub fn from_table(grid: &Table, doc: &Table) -> Result<Grid, GridError> {
+        let sample = grid.get("sample").map(parse_sample).transpose()?;
+        let combine = match (grid.get("combine"), sample) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "combine",
+                    "give `combine` or `sample`, not both: `sample` draws its own points",
+                ))
+            }
+            (Some(value), None) => parse_combine(value)?,
+            (None, Some(sample)) => sample,
+            (None, None) => Combine::Product,
+        };
+        let sampling = matches!(combine, Combine::Sample { .. });
+
+        let mut specs = Vec::new();
+        collect_axes(grid, "", &mut specs)?;
+        if specs.is_empty() {
+            return Err(GridError::NoAxes);
+        }
+        let mut by_path: Vec<&String> = specs.iter().map(|s| &s.path).collect();
+        by_path.sort();
+        if let Some(pair) = by_path.windows(2).find(|w| w[0] == w[1]) {
+            return Err(GridError::DuplicatePath {
+                path: pair[0].clone(),
+            });
+        }
+
+        let mut names: HashMap<String, String> = HashMap::new();
+        let mut axes = Vec::with_capacity(specs.len());
+        for spec in specs {
+            check_path(&spec.path)?;
+            let name = spec.name.unwrap_or_else(|| default_name(&spec.path));
+            if let Some(first) = names.insert(name.clone(), spec.path.clone()) {
+                return Err(GridError::DuplicateName {
+                    name,
+                    first,
+                    second: spec.path,
+                });
+            }
+            let (values, range) = match spec.source {
+                Source::List(_) if sampling => {
+                    return Err(invalid(
+                        &spec.path,
+                        "with `sample`, every axis must be a range `{ from = .., to = .. }`; found a list of values",
+                    ));
+                }
+                Source::List(values) => (values, None),
+                Source::Range(range) if sampling => (Vec::new(), Some(range)),
+                Source::Range(range) => {
+                    let Some(steps) = range.steps else {
+                        return Err(invalid(
+                            &spec.path,
+                            "`steps` is missing: a range is `{ from = .., to = .., steps = .. }`",
+                        ));
+                    };
+                    let values = range
+                        .grid_values(steps)
+                        .into_iter()
+                        .map(Value::Float)
+                        .collect();
+                    (values, Some(range))
+                }
+            };
+            axes.push(Axis {
+                name,
+                path: spec.path,
+                values,
+                range,
+            });
+        }
+
+        check_targets(&axes, doc)?;
+
+        match combine {
+            Combine::Product => {
+                let total = axes
+                    .iter()
+                    .try_fold(1usize, |acc, axis| acc.checked_mul(axis.values.len()));
+                if total.is_none() {
+                    return Err(GridError::TooManyPoints {
+                        lengths: lengths(&axes),
+                    });
+                }
+            }
+            Combine::Zip => {
+                let first = axes[0].values.len();
+                if axes.iter().any(|axis| axis.values.len() != first) {
+                    return Err(GridError::ZipLengths {
+                        lengths: lengths(&axes),
+                    });
+                }
+            }
+            Combine::Sample { n, seed, method } => {
+                let ranges: Vec<AxisRange> = axes
+                    .iter()
+                    .map(|axis| axis.range.expect("sampled axes are ranges"))
+                    .collect();
+                let columns = draw(&ranges, n, seed, method);
+                for (axis, column) in axes.iter_mut().zip(columns) {
+                    axis.values = column.into_iter().map(Value::Float).collect();
+                }
+            }
+        }
+        Ok(Grid { axes, combine })
+    }
+
+    /// Number of points (saturating at `usize::MAX`, which [`Grid::from_table`] never reaches).
+    pub fn len(&self) -> usize {
+        match self.combine {
+            Combine::Product => self
+                .axes
+                .iter()
+                .try_fold(1usize, |acc, axis| acc.checked_mul(axis.values.len()))
+                .unwrap_or(usize::MAX),
+            Combine::Zip => self
+                .axes
+                .iter()
+                .map(|axis| axis.values.len())
+                .min()
+                .unwrap_or(0),
+            Combine::Sample { n, .. } => n,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The values of point `index`, one per axis in axis order. Panics if `index >= len()`.
+    pub fn point(&self, index: usize) -> Vec<Value> {
+        let len = self.len();
+        assert!(
+            index < len,
+            "grid point {index} is out of range: the grid has {len} points"
+        );
+        match self.combine {
+            Combine::Product => {
+                let mut rest = index;
+                let mut point: Vec<Value> = self
+                    .axes
+                    .iter()
+                    .rev()
+                    .map(|axis| {
+                        let n = axis.values.len();
+                        let value = axis.values[rest % n].clone();
+                        rest /= n;
+                        value
+                    })
+                    .collect();
+                point.reverse();
+                point
+            }
+            Combine::Zip | Combine::Sample { .. } => self
+                .axes
+                .iter()
+                .map(|axis| axis.values[index].clone())
+                .collect(),
+        }
+    }
+
+    /// All points in order.
+    pub fn points(&self) -> impl Iterator<Item = Vec<Value>> + '_ {
+        (0..self.len()).map(|index| self.point(index))
+    }
+
+    /// The `(path, value)` overrides of point `index`, with each `*` expanded to every index of
+    /// that array in `doc` (`arm.links.*.E` -> `arm.links.0.E`, `arm.links.1.E`), in axis order.
+    /// A `*` that `doc` cannot expand is passed through as written, so that [`apply_point`]
+    /// reports it.
+    pub fn overrides(&self, index: usize, doc: &Table) -> Vec<(String, Value)> {
+        self.axes
+            .iter()
+            .zip(self.point(index))
+            .flat_map(|(axis, value)| {
+                let targets =
+                    expand_path(&axis.path, doc).unwrap_or_else(|_| vec![axis.path.clone()]);
+                targets.into_iter().map(move |path| (path, value.clone()))
+            })
+            .collect()
+    }
+
+    /// The axes' names, in axis order.
+    pub fn names(&self) -> Vec<&str> {
+        self.axes.iter().map(|axis| axis.name.as_str()).collect()
+    }
+
+    /// The axes' paths as written, in axis order.
+    pub fn paths(&self) -> Vec<&str> {
+        self.axes.iter().map(|axis| axis.path.as_str()).collect()
+    }
+}
+
+/// A copy of `doc` with a point's overrides applied (see [`set_value`]).
+pub fn apply_point(doc: &Table, overrides: &[(String, Value)]) -> Result<Table, ConfigError> {
+    let mut out = doc.clone();
+    for (path, value) in overrides {
+        set_value(&mut out, path, value.clone())?;
+    }
+    Ok(out)
+}
+
+/// A number's value; `None` for anything else.
+pub fn value_as_f64(v: &Value) -> Option<f64> {
+    match v {
+        Value::Integer(i) => Some(*i as f64),
+        Value::Float(f) => Some(*f),
+        _ => None,
+    }
+}
+
+/// A value as a CSV cell: numbers in Rust's shortest round-trip form (`3.4558`, `200000000000`),
+/// strings bare, anything else as TOML writes it.
+pub fn value_label(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Float(f) => format!("{f}"),
+        Value::Integer(i) => i.to_string(),
+        Value::Boolean(b) => b.to_string(),
+        other => other.to_string(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Errors
+// ---------------------------------------------------------------------------------------------
+
+/// What can be wrong with a `[grid]` table. Every variant is the user's input; `path` is the key
+/// under `[grid]` (`trajectory.vm`, `sample.n`), shown as `grid.trajectory.vm`.
+#[derive(Debug, thiserror::Error)]
+pub enum GridError {
+    #[error(
+        "the [grid] table has no axes; give one, e.g. `trajectory.vm = [3.4558, 4.7124]` or \
+         `trajectory.vm = {{ from = 3.0, to = 5.0, steps = 5 }}`"
+    )]
+    NoAxes,
+    #[error("grid axis `{path}` has no values; give at least one")]
+    EmptyAxis { path: String },
+    #[error(
+        "{}: unknown key `{key}`{}",
+        grid_key(path),
+        did_you_mean(key, allowed)
+    )]
+    UnknownKey {
+        path: String,
+        key: String,
+        /// The keys allowed there.
+        allowed: Vec<String>,
+    },
+    /// A value of the wrong type or out of range, a path that cannot be followed.
+    #[error("{}: {message}", grid_key(path))]
+    Invalid { path: String, message: String },
+    #[error(
+        "grid axes `{first}` and `{second}` are both named `{name}`; name one of them, e.g. \
+         `\"{second}\" = {{ values = [..], name = \"...\" }}`"
+    )]
+    DuplicateName {
+        name: String,
+        first: String,
+        second: String,
+    },
+    #[error("grid axis `{path}` is given twice (as a quoted key and as nested tables); keep one")]
+    DuplicatePath { path: String },
+    #[error(
+        "grid axes `{first}` and `{second}` both set `{target}`; a parameter may be swept by \
+         one axis only"
+    )]
+    Overlap {
+        first: String,
+        second: String,
+        target: String,
+    },
+    #[error(
+        "grid: combine = \"zip\" pairs axes of equal length, but {}; give them equal lengths or \
+         use combine = \"product\"",
+        fmt_lengths(lengths)
+    )]
+    ZipLengths { lengths: Vec<(String, usize)> },
+    #[error(
+        "grid: the product of the axes' lengths overflows ({}); use fewer values, or `sample`",
+        fmt_lengths(lengths)
+    )]
+    TooManyPoints { lengths: Vec<(String, usize)> },
+}
+
+fn grid_key(path: &str) -> String {
+    if path.is_empty() {
+        "grid".to_string()
+    } else {
+        format!("grid.{path}")
+    }
+}
+
+fn did_you_mean(key: &str, allowed: &[String]) -> String {
+    let list = allowed
+        .iter()
+        .map(|a| format!("`{a}`"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    match closest(key, allowed.iter().map(String::as_str)) {
+        Some(s) => format!("; did you mean `{s}`? (allowed: {list})"),
+        None => format!("; allowed: {list}"),
+    }
+}
+
+/// The candidate most like `word`: case-insensitive Jaro-Winkler >= 0.8 as `config` suggests
+/// keys, or one edit or swap away, which catches short words (`zpi` -> `zip`) that Jaro-Winkler
+/// scores low.
+fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let word = word.to_lowercase();
+    candidates
+        .into_iter()
+        .map(|c| {
+            let c_lower = c.to_lowercase();
+            let score = strsim::jaro_winkler(&word, &c_lower);
+            let near = strsim::damerau_levenshtein(&word, &c_lower) <= 1;
+            (score, near, c)
+        })
+        .filter(|(score, near, _)| *score >= 0.8 || *near)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, _, c)| c)
+}
+
+fn fmt_lengths(lengths: &[(String, usize)]) -> String {
+    lengths
+        .iter()
+        .map(|(path, n)| format!("`{path}` has {n} value{}", if *n == 1 { "" } else { "s" }))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn lengths(axes: &[Axis]) -> Vec<(String, usize)> {
+    axes.iter()
+        .map(|axis| (axis.path.clone(), axis.values.len()))
+        .collect()
+}
+
+fn invalid(path: &str, message: impl Into<String>) -> GridError {
+    GridError::Invalid {
+        path: path.to_string(),
+        message: message.into(),
+    }
+}
+
+fn unknown_key(path: &str, key: &str, allowed: &[&str]) -> GridError {
+    GridError::UnknownKey {
+        path: path.to_string(),
+        key: key.to_string(),
+        allowed: allowed.iter().map(|a| a.to_string()).collect(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reading the table
+// ---------------------------------------------------------------------------------------------
+
+/// An axis as read, before its values are made.
+struct AxisSpec {
+    path: String,
+    name: Option<String>,
+    source: Source,
+}
+
+enum Source {
+    List(Vec<Value>),
+    Range(AxisRange),
+}
+
+/// Walk `[grid]` (or a table nested in it at `prefix`) and read every axis below it.
+fn collect_axes(table: &Table, prefix: &str, out: &mut Vec<AxisSpec>) -> Result<(), GridError> {
+    let top = prefix.is_empty();
+    for (key, value) in table {
+        if top && RESERVED_KEYS.contains(&key.as_str()) {
+            continue;
+        }
+        let path = if top {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        // A misspelt reserved key would otherwise read as an axis or as a stray scalar.
+        let looks_reserved = top
+            && closest(key, RESERVED_KEYS.iter().copied()).is_some()
+            && match value {
+                Value::Array(_) => false,
+                Value::Table(t) => {
+                    !t.is_empty() && t.keys().all(|k| SAMPLE_KEYS.contains(&k.as_str()))
+                }
+                _ => true,
+            };
+        if looks_reserved {
+            return Err(unknown_key("", key, RESERVED_KEYS));
+        }
+        match value {
+            Value::Array(items) => out.push(AxisSpec {
+                path: path.clone(),
+                name: None,
+                source: Source::List(list_values(&path, items)?),
+            }),
+            Value::Table(t) if is_axis_table(t) => out.push(axis_table(&path, t)?),
+            Value::Table(t) => collect_axes(t, &path, out)?,
+            other => {
+                return Err(invalid(
+                    &path,
+                    format!(
+                        "found {}, but an axis is a list `[..]`, a range `{{ from = .., to = .., \
+                         steps = .. }}` or `{{ values = [..], name = \"..\" }}`",
+                        describe(other)
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A table that is an axis, not a level of a dotted path: it has an axis key, or it is empty, or
+/// it holds only scalars under a key like an axis key (a range with misspelt keys).
+fn is_axis_table(table: &Table) -> bool {
+    let all_scalars = !table
+        .values()
+        .any(|v| matches!(v, Value::Table(_) | Value::Array(_)));
+    table.keys().any(|k| AXIS_KEYS.contains(&k.as_str()))
+        || table.is_empty()
+        || (all_scalars
+            && table
+                .keys()
+                .any(|k| closest(k, AXIS_KEYS.iter().copied()).is_some()))
+}
+
+fn axis_table(path: &str, table: &Table) -> Result<AxisSpec, GridError> {
+    if let Some(key) = table.keys().find(|k| !AXIS_KEYS.contains(&k.as_str())) {
+        return Err(unknown_key(path, key, AXIS_KEYS));
+    }
+    let name = match table.get("name") {
+        None => None,
+        Some(Value::String(s)) if !s.trim().is_empty() => Some(s.trim().to_string()),
+        Some(other) => {
+            return Err(invalid(
+                path,
+                format!(
+                    "`name` must be a non-empty string, found {}",
+                    describe(other)
+                ),
+            ))
+        }
+    };
+    if let Some(values) = table.get("values") {
+        if let Some(key) = ["from", "to", "steps", "log"]
+            .iter()
+            .find(|k| table.contains_key(**k))
+        {
+            return Err(invalid(
+                path,
+                format!(
+                    "`values` lists the values itself; it does not go with `{key}` (give either \
+                     `values = [..]` or `from`, `to`, `steps`)"
+                ),
+            ));
+        }
+        let Value::Array(items) = values else {
+            return Err(invalid(
+                path,
+                format!("`values` must be a list `[..]`, found {}", describe(values)),
+            ));
+        };
+        return Ok(AxisSpec {
+            path: path.to_string(),
+            name,
+            source: Source::List(list_values(path, items)?),
+        });
+    }
+    let number = |key: &str| -> Result<f64, GridError> {
+        match table.get(key) {
+            None => Err(invalid(
+                path,
+                format!(
+                    "`{key}` is missing: an axis is a range `{{ from = .., to = .., steps = .. }}` \
+                     or `{{ values = [..] }}`"
+                ),
+            )),
+            Some(Value::Integer(i)) => Ok(*i as f64),
+            Some(Value::Float(f)) if f.is_finite() => Ok(*f),
+            Some(other) => Err(invalid(
+                path,
+                format!("`{key}` must be a finite number, found {}", describe(other)),
+            )),
+        }
+    };
+    let from = number("from")?;
+    let to = number("to")?;
+    let log = match table.get("log") {
+        None => false,
+        Some(Value::Boolean(b)) => *b,
+        Some(other) => {
+            return Err(invalid(
+                path,
+                format!("`log` must be true or false, found {}", describe(other)),
+            ))
+        }
+    };
+    if log && (from <= 0.0 || to <= 0.0) {
+        return Err(invalid(
+            path,
+            format!(
+                "with `log = true`, `from` and `to` must be > 0, found from = {from}, to = {to}"
+            ),
+        ));
+    }
+    let steps = table
+        .get("steps")
+        .map(|v| positive_count(path, "steps", v))
+        .transpose()?;
+    Ok(AxisSpec {
+        path: path.to_string(),
+        name,
+        source: Source::Range(AxisRange {
+            from,
+            to,
+            steps,
+            log,
+        }),
+    })
+}
+
+/// A whole number from 1 to [`MAX_AXIS_VALUES`].
+fn positive_count(path: &str, key: &str, value: &Value) -> Result<usize, GridError> {
+    match value {
+        Value::Integer(i) if *i >= 1 && *i as u64 <= MAX_AXIS_VALUES as u64 => Ok(*i as usize),
+        Value::Integer(i) if *i >= 1 => Err(invalid(
+            path,
+            format!("`{key}` may be at most {MAX_AXIS_VALUES}, found {i}"),
+        )),
+        other => Err(invalid(
+            path,
+            format!(
+                "`{key}` must be a positive integer, found {}",
+                describe(other)
+            ),
+        )),
+    }
+}
+
+/// The values of a list axis: at least one, of one kind (numbers, strings, booleans or arrays).
+fn list_values(path: &str, items: &[Value]) -> Result<Vec<Value>, GridError> {
+    if items.is_empty() {
+        return Err(GridError::EmptyAxis {
+            path: path.to_string(),
+        });
+    }
+    if items.len() > MAX_AXIS_VALUES {
+        return Err(invalid(
+            path,
+            format!(
+                "{} values; an axis may have at most {MAX_AXIS_VALUES}",
+                items.len()
+            ),
+        ));
+    }
+    let kind = |v: &Value| match v {
+        Value::Integer(_) | Value::Float(_) => Some("a number"),
+        Value::String(_) => Some("a string"),
+        Value::Boolean(_) => Some("a boolean"),
+        Value::Array(_) => Some("an array"),
+        Value::Table(_) | Value::Datetime(_) => None,
+    };
+    let first = &items[0];
+    for item in items {
+        let Some(this) = kind(item) else {
+            return Err(invalid(
+                path,
+                format!(
+                    "values must be numbers, strings, booleans or arrays, found {}",
+                    describe(item)
+                ),
+            ));
+        };
+        if Some(this) != kind(first) {
+            return Err(invalid(
+                path,
+                format!(
+                    "values mix {} and {this} ({first} and {item}); give values of one kind",
+                    kind(first).unwrap_or("?")
+                ),
+            ));
+        }
+    }
+    Ok(items.to_vec())
+}
+
+fn parse_combine(value: &Value) -> Result<Combine, GridError> {
+    match value {
+        Value::String(s) if s == "product" => Ok(Combine::Product),
+        Value::String(s) if s == "zip" => Ok(Combine::Zip),
+        Value::String(s) => Err(invalid(
+            "combine",
+            format!(
+                "`{s}` is not a way to combine axes{}",
+                one_of(s, COMBINE_NAMES)
+            ),
+        )),
+        other => Err(invalid(
+            "combine",
+            format!("must be \"product\" or \"zip\", found {}", describe(other)),
+        )),
+    }
+}
+
+fn parse_sample(value: &Value) -> Result<Combine, GridError> {
+    let Value::Table(table) = value else {
+        return Err(invalid(
+            "sample",
+            format!(
+                "must be a table `{{ n = .., seed = .., method = \"lhs\" }}`, found {}",
+                describe(value)
+            ),
+        ));
+    };
+    if let Some(key) = table.keys().find(|k| !SAMPLE_KEYS.contains(&k.as_str())) {
+        return Err(unknown_key("sample", key, SAMPLE_KEYS));
+    }
+    let n = match table.get("n") {
+        Some(v) => positive_count("sample", "n", v)?,
+        None => return Err(invalid("sample", "`n` is missing: how many points to draw")),
+    };
+    let seed = match table.get("seed") {
+        None => 0,
+        Some(Value::Integer(i)) if *i >= 0 => *i as u64,
+        Some(other) => {
+            return Err(invalid(
+                "sample",
+                format!("`seed` must be an integer >= 0, found {}", describe(other)),
+            ))
+        }
+    };
+    let method = match table.get("method") {
+        None => SampleMethod::Lhs,
+        Some(Value::String(s)) if s == "lhs" => SampleMethod::Lhs,
+        Some(Value::String(s)) if s == "uniform" => SampleMethod::Uniform,
+        Some(Value::String(s)) => {
+            return Err(invalid(
+                "sample.method",
+                format!("`{s}` is not a sampling method{}", one_of(s, METHOD_NAMES)),
+            ))
+        }
+        Some(other) => {
+            return Err(invalid(
+                "sample.method",
+                format!("must be \"lhs\" or \"uniform\", found {}", describe(other)),
+            ))
+        }
+    };
+    Ok(Combine::Sample { n, seed, method })
+}
+
+/// "; did you mean `x`? (allowed: ...)" or "; allowed: ..." for a word among fixed names.
+fn one_of(word: &str, names: &[&str]) -> String {
+    did_you_mean(
+        word,
+        &names.iter().map(|n| n.to_string()).collect::<Vec<_>>(),
+    )
+}
+
+/// A value as the user wrote it, with its type: `-3 (an integer)`.
+fn describe(value: &Value) -> String {
+    let kind = match value {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a number",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => return "a table".to_string(),
+    };
+    format!("{value} ({kind})")
+}
+
+// ---------------------------------------------------------------------------------------------
+// Paths
+// ---------------------------------------------------------------------------------------------
+
+/// The last key of the path, with any indices after it (`*` dropped).
+fn default_name(path: &str) -> String {
+    let segs: Vec<&str> = path.split('.').collect();
+    let is_key = |s: &&str| *s != "*" && s.parse::<usize>().is_err();
+    let start = segs.iter().rposition(is_key).unwrap_or(0);
+    segs[start..]
+        .iter()
+        .filter(|s| **s != "*")
+        .copied()
+        .collect::<Vec<_>>()
+        .join(".")
+}
+
+fn check_path(path: &str) -> Result<(), GridError> {
+    for seg in path.split('.') {
+        if seg.is_empty() {
+            return Err(invalid(
+                path,
+                format!(
+                    "the path `{path}` has an empty key; write keys separated by single dots, \
+                     e.g. `arm.links.1.E`"
+                ),
+            ));
+        }
+        if seg != "*" && seg.contains('*') {
+            return Err(invalid(
+                path,
+                format!("`{seg}`: `*` stands for a whole key (every entry of an array), as in `arm.links.*.E`"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The concrete paths a path stands for in `doc`: itself without `*`, else one per array entry.
+fn expand_path(path: &str, doc: &Table) -> Result<Vec<String>, String> {
+    let segs: Vec<String> = path.split('.').map(str::to_string).collect();
+    let mut out = Vec::new();
+    expand_into(segs, doc, &mut out)?;
+    Ok(out)
+}
+
+fn expand_into(segs: Vec<String>, doc: &Table, out: &mut Vec<String>) -> Result<(), String> {
+    let Some(star) = segs.iter().position(|s| s == "*") else {
+        out.push(segs.join("."));
+        return Ok(());
+    };
+    let prefix = segs[..star].join(".");
+    let len = match lookup(doc, &segs[..star]) {
+        Some(Value::Array(items)) if !items.is_empty() => items.len(),
+        Some(Value::Array(_)) => {
+            return Err(format!(
+                "`{prefix}` is empty in the scenario, so `*` has no entries to stand for"
+            ))
+        }
+        Some(other) => {
+            return Err(format!(
+                "`{prefix}` is {} in the scenario, not an array; `*` stands for every entry of an array",
+                describe(other)
+            ))
+        }
+        None if star == 0 => {
+            return Err(
+                "`*` cannot be the first key: the scenario's top level is a table".to_string(),
+            )
+        }
+        None => {
+            return Err(format!(
+                "`{prefix}` is not in the scenario, so `*` has no entries to stand for"
+            ))
+        }
+    };
+    for index in 0..len {
+        let mut concrete = segs.clone();
+        concrete[star] = index.to_string();
+        expand_into(concrete, doc, out)?;
+    }
+    Ok(())
+}
+
+/// The value at a path of keys and array indices, if all of it exists.
+fn lookup<'a>(doc: &'a Table, segs: &[String]) -> Option<&'a Value> {
+    let (first, rest) = segs.split_first()?;
+    let mut node = doc.get(first)?;
+    for seg in rest {
+        node = match node {
+            Value::Table(t) => t.get(seg)?,
+            Value::Array(items) => items.get(seg.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(node)
+}
+
+/// Every `*` must expand in `doc`, and no two axes may set the same parameter (or one inside
+/// another's).
+fn check_targets(axes: &[Axis], doc: &Table) -> Result<(), GridError> {
+    let mut targets: Vec<(Vec<String>, &str)> = Vec::new();
+    for axis in axes {
+        let expanded = expand_path(&axis.path, doc).map_err(|m| invalid(&axis.path, m))?;
+        for target in expanded {
+            targets.push((target.split('.').map(str::to_string).collect(), &axis.path));
+        }
+    }
+    for (i, (a, first)) in targets.iter().enumerate() {
+        for (b, second) in &targets[i + 1..] {
+            let shorter = a.len().min(b.len());
+            if first != second && a[..shorter] == b[..shorter] {
+                let target = if a.len() <= b.len() { a } else { b };
+                return Err(GridError::Overlap {
+                    first: first.to_string(),
+                    second: second.to_string(),
+                    target: target.join("."),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sampling
+// ---------------------------------------------------------------------------------------------
+
+/// `n` draws per range, one column per range, as the module docs describe.
+fn draw(ranges: &[AxisRange], n: usize, seed: u64, method: SampleMethod) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    match method {
+        SampleMethod::Lhs => ranges
+            .iter()
+            .map(|range| {
+                let strata = permutation(n, &mut rng);
+                strata
+                    .iter()
+                    .map(|&stratum| range.draw_at((stratum as f64 + unit(&mut rng)) / n as f64))
+                    .collect()
+            })
+            .collect(),
+        SampleMethod::Uniform => {
+            let mut columns = vec![Vec::with_capacity(n); ranges.len()];
+            for _ in 0..n {
+                for (column, range) in columns.iter_mut().zip(ranges) {
+                    column.push(range.draw_at(unit(&mut rng)));
+                }
+            }
+            columns
+        }
+    }
+}
+
+/// Uniform in [0, 1) from the top 53 bits.
+fn unit(rng: &mut impl Rng) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Uniform in `0..bound` (bound > 0), without modulo bias: reject the low `2^64 mod bound` values.
+fn below(rng: &mut impl Rng, bound: u64) -> u64 {
+    let threshold = bound.wrapping_neg() % bound;
+    loop {
+        let x = rng.next_u64();
+        if x >= threshold {
+            return x % bound;
+        }
+    }
+}
+
+/// A random permutation of `0..n`, Fisher-Yates from the top.
+fn permutation(n: usize, rng: &mut impl Rng) -> Vec<usize> {
+    let mut perm: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let j = below(rng, i as u64 + 1) as usize;
+        perm.swap(i, j);
+    }
+    perm
+}
