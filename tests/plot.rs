@@ -1,0 +1,365 @@
+//! Pictures and pivot tables against facts known without the plotter: the PNG header, the
+//! viridis end colours, the grey of missing values, the cells' midpoint edges, CSV round trips.
+
+use flexsweep::output::plot::{
+    draw_domain_map, draw_heatmap, draw_panels, map_plot_area, render_domain_map_rgb,
+    render_heatmap_rgb, write_pivot_csv, Curve, Heatmap, PanelSeries, PlotError,
+};
+use std::path::PathBuf;
+
+const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+/// Ends of matplotlib's viridis.
+const VIRIDIS_LOW: [u8; 3] = [68, 1, 84];
+const VIRIDIS_HIGH: [u8; 3] = [254, 232, 37];
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("plot-tests");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    let _ = std::fs::remove_file(&path);
+    path
+}
+
+/// A non-uniform 3 x 2 grid: x cells span [0.5, 1.5], [1.5, 3], [3, 5]; y cells [0, 20], [20, 40].
+fn sample_heatmap() -> Heatmap {
+    Heatmap {
+        x_name: "vm".into(),
+        x: vec![1.0, 2.0, 4.0],
+        y_name: "t_acc".into(),
+        y: vec![10.0, 30.0],
+        z: vec![vec![0.0, 5.0, f64::NAN], vec![2.0, 3.0, 10.0]],
+        metric: "err_max".into(),
+        unit: "rad".into(),
+        title: "RF: peak joint error".into(),
+    }
+}
+
+/// The contents of every `<text>` element of an SVG, trimmed.
+fn svg_texts(svg: &str) -> Vec<String> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| {
+            let body = &t[t.find('>')? + 1..];
+            Some(body[..body.find("</text>")?].trim().to_string())
+        })
+        .collect()
+}
+
+fn has_text(svg: &str, text: &str) -> bool {
+    svg_texts(svg).iter().any(|t| t == text)
+}
+
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    let be = |r: std::ops::Range<usize>| u32::from_be_bytes(bytes[r].try_into().unwrap());
+    (be(16..20), be(20..24))
+}
+
+/// The RGB pixel at data point (x, y), the data ranges being `x_range` and `y_range`: mapped
+/// linearly onto `map_plot_area`, y growing upwards.
+fn pixel_at(
+    rgb: &[u8],
+    (width, height): (u32, u32),
+    (x_range, y_range): ((f64, f64), (f64, f64)),
+    (x, y): (f64, f64),
+) -> [u8; 3] {
+    let (cols, rows) = map_plot_area(width, height);
+    let fx = (x - x_range.0) / (x_range.1 - x_range.0);
+    let fy = (y - y_range.0) / (y_range.1 - y_range.0);
+    let px = cols.start as f64 + fx * (cols.end - cols.start) as f64;
+    let py = rows.end as f64 - fy * (rows.end - rows.start) as f64;
+    let i = (py.round() as usize * width as usize + px.round() as usize) * 3;
+    [rgb[i], rgb[i + 1], rgb[i + 2]]
+}
+
+#[test]
+fn pivot_csv_round_trips_exactly() {
+    let h = Heatmap {
+        x: vec![0.5, 1.0 / 3.0, 2.25],
+        y: vec![0.1, 1e-17],
+        z: vec![
+            vec![1.0 / 7.0, f64::NAN, -2.5e300],
+            vec![0.0, 123456.789, std::f64::consts::PI],
+        ],
+        ..sample_heatmap()
+    };
+    let path = scratch("pivot.csv");
+    write_pivot_csv(&h, &path).unwrap();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_path(&path)
+        .unwrap();
+    let records: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    assert_eq!(records.len(), 1 + h.y.len());
+    let header = &records[0];
+    assert_eq!(&header[0], "t_acc\\vm");
+    let xs: Vec<f64> = header.iter().skip(1).map(|c| c.parse().unwrap()).collect();
+    assert_eq!(xs, h.x);
+    for (iy, record) in records[1..].iter().enumerate() {
+        assert_eq!(record.len(), 1 + h.x.len());
+        assert_eq!(record[0].parse::<f64>().unwrap(), h.y[iy]);
+        for (ix, cell) in record.iter().skip(1).enumerate() {
+            let z = h.z[iy][ix];
+            if z.is_nan() {
+                assert_eq!(cell, "", "NaN at row {iy}, column {ix}");
+            } else {
+                assert_eq!(cell.parse::<f64>().unwrap(), z, "row {iy}, column {ix}");
+            }
+        }
+    }
+}
+
+#[test]
+fn heatmap_png_is_a_900_by_700_png() {
+    let path = scratch("heatmap.png");
+    let curve = Curve {
+        label: "rigid | semi-elastic".into(),
+        points: vec![(1.0, 5.0), (2.0, 20.0), (4.0, 35.0)],
+    };
+    draw_heatmap(&sample_heatmap(), &[curve], &path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(bytes[..8], PNG_SIGNATURE);
+    assert_eq!(&bytes[12..16], b"IHDR");
+    assert_eq!(png_size(&bytes), (900, 700));
+}
+
+#[test]
+fn heatmap_cells_take_viridis_ends_grey_and_midpoint_edges() {
+    let size = (900, 700);
+    let rgb = render_heatmap_rgb(&sample_heatmap(), &[], size.0, size.1).unwrap();
+    assert_eq!(rgb.len(), 900 * 700 * 3);
+    // Data ranges from the midpoint rule, worked out by hand for this grid.
+    let ranges = ((0.5, 5.0), (0.0, 40.0));
+    let at = |x, y| pixel_at(&rgb, size, ranges, (x, y));
+    let low = at(1.0, 10.0); // z = 0, the minimum
+    let high = at(4.0, 30.0); // z = 10, the maximum
+    let nan = at(4.0, 10.0);
+    assert_ne!(low, high);
+    assert_eq!(low, VIRIDIS_LOW);
+    assert_eq!(high, VIRIDIS_HIGH);
+    assert!(
+        nan[0] == nan[1] && nan[1] == nan[2],
+        "NaN cell {nan:?} is not grey"
+    );
+    assert_ne!(nan, [255, 255, 255], "NaN cell must not be blank");
+    // The last x cell reaches down to 3 (midpoint of 2 and 4), not to 2.5 as a uniform grid would
+    // have it: x = 3.2 is still the z = 10 cell, x = 2.8 the z = 3 one.
+    assert_eq!(at(3.2, 30.0), VIRIDIS_HIGH);
+    assert_ne!(at(2.8, 30.0), VIRIDIS_HIGH);
+    // The lower row ends at y = 20 (midpoint of 10 and 30): y = 18 is still z = 0 at x = 1.
+    assert_eq!(at(1.0, 18.0), VIRIDIS_LOW);
+    assert_ne!(at(1.0, 22.0), VIRIDIS_LOW);
+}
+
+#[test]
+fn heatmap_svg_names_metric_unit_and_axes() {
+    let path = scratch("heatmap.svg");
+    draw_heatmap(&sample_heatmap(), &[], &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for text in ["err_max [rad]", "vm", "t_acc", "RF: peak joint error"] {
+        assert!(has_text(&svg, text), "SVG lacks {text:?}");
+    }
+    let unitless = Heatmap {
+        metric: "overshoot_ratio".into(),
+        unit: String::new(),
+        ..sample_heatmap()
+    };
+    draw_heatmap(&unitless, &[], &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    assert!(has_text(&svg, "overshoot_ratio"));
+    assert!(!svg.contains("overshoot_ratio ["));
+}
+
+#[test]
+fn domain_map_shows_three_fixed_colours_and_grey() {
+    let size = (900, 700);
+    let x = [1.0, 2.0];
+    let y = [1.0, 2.0];
+    // Cells span [0.5, 1.5] and [1.5, 2.5] on both axes.
+    let ranges = ((0.5, 2.5), (0.5, 2.5));
+    let render = |labels: &[Vec<Option<u8>>]| {
+        render_domain_map_rgb("vm", &x, "t_acc", &y, labels, &[], "domains", size).unwrap()
+    };
+    let first = render(&[vec![Some(0), Some(1)], vec![Some(2), None]]);
+    let at = |rgb: &[u8], x, y| pixel_at(rgb, size, ranges, (x, y));
+    let rigid = at(&first, 1.0, 1.0);
+    let semi = at(&first, 2.0, 1.0);
+    let flexible = at(&first, 1.0, 2.0);
+    let invalid = at(&first, 2.0, 2.0);
+    assert_ne!(rigid, semi);
+    assert_ne!(semi, flexible);
+    assert_ne!(rigid, flexible);
+    for c in [rigid, semi, flexible] {
+        assert!(
+            !(c[0] == c[1] && c[1] == c[2]),
+            "domain colour {c:?} is grey"
+        );
+    }
+    assert!(invalid[0] == invalid[1] && invalid[1] == invalid[2]);
+    assert_ne!(invalid, [255, 255, 255]);
+    // Fixed: the same label has the same colour wherever it lies.
+    let second = render(&[vec![Some(2), Some(0)], vec![Some(1), Some(2)]]);
+    assert_eq!(at(&second, 1.0, 1.0), flexible);
+    assert_eq!(at(&second, 2.0, 1.0), rigid);
+    assert_eq!(at(&second, 1.0, 2.0), semi);
+}
+
+#[test]
+fn domain_map_files_and_bad_label() {
+    let x = [1.0, 2.0, 3.0];
+    let y = [0.1];
+    let labels = vec![vec![Some(0), Some(1), Some(2)]];
+    let curves = [Curve {
+        label: "rigid | semi-elastic".into(),
+        points: vec![(1.5, 0.0), (1.5, 0.2)],
+    }];
+    let png = scratch("domains.png");
+    draw_domain_map("vm", &x, "t_acc", &y, &labels, &curves, "RF", &png).unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(bytes[..8], PNG_SIGNATURE);
+    assert_eq!(png_size(&bytes), (900, 700));
+    let svg = scratch("domains.svg");
+    draw_domain_map("vm", &x, "t_acc", &y, &labels, &curves, "RF", &svg).unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for name in ["rigid", "semi-elastic", "flexible", "rigid | semi-elastic"] {
+        assert!(has_text(&text, name), "SVG lacks {name:?}");
+    }
+    assert!(
+        !has_text(&text, "invalid"),
+        "no invalid point, no invalid entry"
+    );
+
+    let bad = vec![vec![Some(0), Some(3), None]];
+    let path = scratch("bad-label.png");
+    let err = draw_domain_map("vm", &x, "t_acc", &y, &bad, &[], "RF", &path).unwrap_err();
+    assert!(matches!(err, PlotError::Data { .. }), "{err}");
+    assert!(err.to_string().contains(&path.display().to_string()));
+    assert!(!path.exists());
+}
+
+fn panel_series(model: &str, amplitude: f64, flexible_last: bool) -> PanelSeries {
+    let t: Vec<f64> = (0..=200).map(|k| k as f64 * 0.01).collect();
+    let wave = |f: f64, a: f64| t.iter().map(|t| a * (f * t).sin()).collect::<Vec<f64>>();
+    PanelSeries {
+        model: model.into(),
+        q_ref: vec![wave(1.0, 1.0), wave(1.5, 0.5)],
+        q: vec![wave(1.0, 1.0 + amplitude), wave(1.5, 0.5 + amplitude)],
+        tau: vec![wave(2.0, 3.0), wave(2.0, 1.0)],
+        defl: vec![
+            vec![0.0; t.len()],
+            if flexible_last {
+                wave(20.0, 2e-3)
+            } else {
+                vec![0.0; t.len()]
+            },
+        ],
+        t,
+    }
+}
+
+#[test]
+fn panels_write_png_and_svg() {
+    let series = [
+        panel_series("RR", 0.0, false),
+        panel_series("RF", 0.02, true),
+    ];
+    let png = scratch("panels.png");
+    draw_panels(&series, "vm = 2 rad/s, t_acc = 0.2 s", &png).unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(bytes[..8], PNG_SIGNATURE);
+    assert_eq!(png_size(&bytes), (1400, 1000));
+    let svg = scratch("panels.svg");
+    draw_panels(&series, "vm = 2 rad/s, t_acc = 0.2 s", &svg).unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.len() > 1000);
+    for name in ["joint torques", "RF link 2", "reference", "deflection [mm]"] {
+        assert!(has_text(&text, name), "SVG lacks {name:?}");
+    }
+    // Link 1 never deflects in either model: it is rigid and left out.
+    assert!(!text.contains("link 1"));
+    // No series at all still draws four empty panels.
+    let empty = scratch("panels-empty.png");
+    draw_panels(&[], "empty", &empty).unwrap();
+    assert_eq!(std::fs::read(&empty).unwrap()[..8], PNG_SIGNATURE);
+}
+
+#[test]
+fn unknown_extension_is_an_error_naming_the_file() {
+    let path = scratch("heatmap.jpg");
+    let shown = path.display().to_string();
+    let errors = [
+        draw_heatmap(&sample_heatmap(), &[], &path).unwrap_err(),
+        draw_domain_map("x", &[1.0], "y", &[1.0], &[vec![None]], &[], "t", &path).unwrap_err(),
+        draw_panels(&[], "t", &path).unwrap_err(),
+    ];
+    for err in errors {
+        assert!(matches!(err, PlotError::Format { .. }), "{err}");
+        assert!(err.to_string().contains(&shown), "{err}");
+    }
+    assert!(!path.exists());
+}
+
+#[test]
+fn degenerate_heatmaps_draw_without_panic() {
+    let all_nan = Heatmap {
+        z: vec![vec![f64::NAN; 3]; 2],
+        ..sample_heatmap()
+    };
+    draw_heatmap(&all_nan, &[], &scratch("all-nan.png")).unwrap();
+    let size = (900, 700);
+    let rgb = render_heatmap_rgb(&all_nan, &[], size.0, size.1).unwrap();
+    let c = pixel_at(&rgb, size, ((0.5, 5.0), (0.0, 40.0)), (2.0, 30.0));
+    assert!(c[0] == c[1] && c[1] == c[2] && c != [255, 255, 255]);
+
+    let all_equal = Heatmap {
+        z: vec![vec![7.0; 3]; 2],
+        ..sample_heatmap()
+    };
+    draw_heatmap(&all_equal, &[], &scratch("all-equal.svg")).unwrap();
+
+    // One x and one y value: a unit cell around each, [1.5, 2.5] x [2.5, 3.5].
+    let single = Heatmap {
+        x: vec![2.0],
+        y: vec![3.0],
+        z: vec![vec![1.0]],
+        ..sample_heatmap()
+    };
+    let rgb = render_heatmap_rgb(&single, &[], size.0, size.1).unwrap();
+    let c = pixel_at(&rgb, size, ((1.5, 2.5), (2.5, 3.5)), (2.0, 3.0));
+    assert!(
+        !(c[0] == c[1] && c[1] == c[2]),
+        "single cell {c:?} not coloured"
+    );
+
+    // A curve with a NaN point and values outside the grid.
+    let curve = Curve {
+        label: "broken".into(),
+        points: vec![
+            (0.0, f64::NAN),
+            (1.0, 1.0),
+            (f64::INFINITY, 2.0),
+            (2.0, 3.0),
+        ],
+    };
+    draw_heatmap(&sample_heatmap(), &[curve], &scratch("broken-curve.png")).unwrap();
+
+    // Shapes that do not match are errors naming the file, not panics.
+    let ragged = Heatmap {
+        z: vec![vec![1.0, 2.0, 3.0], vec![1.0]],
+        ..sample_heatmap()
+    };
+    let path = scratch("ragged.png");
+    let err = draw_heatmap(&ragged, &[], &path).unwrap_err();
+    assert!(
+        err.to_string().contains(&path.display().to_string()),
+        "{err}"
+    );
+    let err = write_pivot_csv(&ragged, &scratch("ragged.csv")).unwrap_err();
+    assert!(matches!(err, PlotError::Data { .. }), "{err}");
+    let empty = Heatmap {
+        x: vec![],
+        z: vec![vec![], vec![]],
+        ..sample_heatmap()
+    };
+    assert!(draw_heatmap(&empty, &[], &scratch("empty.png")).is_err());
+    assert!(render_heatmap_rgb(&sample_heatmap(), &[], 100, 80).is_err());
+}
