@@ -12,4 +12,5 @@ pub mod integrate;
 pub mod metrics;
 pub mod output;
 pub mod simulate;
+pub mod sweep;
 pub mod trajectory;

@@ -6,11 +6,19 @@ use flexsweep::config::{parse_set, Config};
 use flexsweep::metrics::DomainMetric;
 use flexsweep::output;
 use flexsweep::simulate::{domain_of, parse_model, Scenario};
+use flexsweep::sweep::plan::Plan;
+use flexsweep::sweep::run::RunOptions;
+use flexsweep::sweep::{run_study, StudyOptions};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "sweep", version, about = "At which speeds does a light arm stop behaving like a rigid one?")]
+#[command(
+    name = "sweep",
+    version,
+    about = "At which speeds does a light arm stop behaving like a rigid one?"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -31,12 +39,88 @@ enum Command {
         /// write the sampled time series of every model to this CSV
         #[arg(long)]
         series: Option<PathBuf>,
+        /// draw the paper's figures for this point (angles, errors, torques, deflections): .png or .svg
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Natural frequencies: each flexible link clamped-free, and the arm at q_start (joints locked and free).
     Modes {
         file: PathBuf,
         #[arg(long = "set", value_name = "PATH=VALUE")]
         sets: Vec<String>,
+    },
+    /// Run every point of the file's [grid] for every model; write results, domains, pictures.
+    Run {
+        /// study TOML with a [grid] table (see sweeps/)
+        file: PathBuf,
+        /// output folder (default: results/<file stem>)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// override a scalar of the file by its dotted path (applied before the grid)
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        sets: Vec<String>,
+        /// worker threads (default: all cores)
+        #[arg(long)]
+        threads: Option<usize>,
+        /// replace results already in the output folder
+        #[arg(long)]
+        force: bool,
+        /// continue an interrupted run in the output folder: only the missing work is done
+        #[arg(long, conflicts_with = "force")]
+        resume: bool,
+        /// run shard K of N (0-based), e.g. 2/8; `sweep merge` combines the shard folders
+        #[arg(long, value_name = "K/N")]
+        shard: Option<String>,
+        /// points per durable chunk (the unit of resume); default ~256 simulations
+        #[arg(long, hide = true)]
+        chunk_points: Option<usize>,
+        /// run grids larger than --max-points
+        #[arg(long)]
+        yes: bool,
+        /// refuse larger grids unless --yes is given
+        #[arg(long, default_value_t = 100_000)]
+        max_points: usize,
+    },
+    /// Merge the folders of `sweep run --shard K/N` into the files of one unsharded run.
+    Merge {
+        /// shard folders, all N of them
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// output folder
+        #[arg(long)]
+        out: PathBuf,
+        /// replace results already in the output folder
+        #[arg(long)]
+        force: bool,
+    },
+    /// Expand the grid and report its size and estimated cost; runs nothing.
+    Validate {
+        file: PathBuf,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Redraw a heatmap from an existing results.csv.
+    Plot {
+        /// a results.csv written by `sweep run`
+        results: PathBuf,
+        /// column along x, e.g. vm
+        #[arg(long)]
+        x: String,
+        /// column along y, e.g. t_acc
+        #[arg(long)]
+        y: String,
+        /// metric column, e.g. err_pct_2
+        #[arg(long)]
+        metric: String,
+        /// model whose rows are drawn, e.g. FF
+        #[arg(long)]
+        model: String,
+        /// several rows in one cell (more axes): max | min | mean
+        #[arg(long, default_value = "max")]
+        reduce: String,
+        /// output picture (.png or .svg)
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
     },
 }
 
@@ -48,10 +132,16 @@ struct Failure {
 
 impl Failure {
     fn input(message: impl std::fmt::Display) -> Self {
-        Failure { message: message.to_string(), bad_input: true }
+        Failure {
+            message: message.to_string(),
+            bad_input: true,
+        }
     }
     fn runtime(message: impl std::fmt::Display) -> Self {
-        Failure { message: message.to_string(), bad_input: false }
+        Failure {
+            message: message.to_string(),
+            bad_input: false,
+        }
     }
 }
 
@@ -67,8 +157,58 @@ fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Simulate { file, models, sets, series } => run_simulate(&file, &models, &sets, series),
+        Command::Simulate {
+            file,
+            models,
+            sets,
+            series,
+            plot,
+        } => run_simulate(&file, &models, &sets, series, plot),
         Command::Modes { file, sets } => run_modes(&file, &sets),
+        Command::Run {
+            file,
+            out,
+            sets,
+            threads,
+            force,
+            resume,
+            shard,
+            chunk_points,
+            yes,
+            max_points,
+        } => run_sweep(RunArgs {
+            file,
+            out,
+            sets,
+            threads,
+            force,
+            resume,
+            shard,
+            chunk_points,
+            yes,
+            max_points,
+        }),
+        Command::Merge { shards, out, force } => run_merge(&shards, &out, force),
+        Command::Validate { file, sets } => run_validate(&file, &sets),
+        Command::Plot {
+            results,
+            x,
+            y,
+            metric,
+            model,
+            reduce,
+            out,
+        } => flexsweep::output::study::redraw_heatmap(
+            &results, &x, &y, &metric, &model, &reduce, &out,
+        )
+        .map_err(|e| {
+            if e.is_bad_input() {
+                Failure::input(e)
+            } else {
+                Failure::runtime(e)
+            }
+        })
+        .map(|()| eprintln!("heatmap written to {}", out.display())),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -84,6 +224,7 @@ fn run_simulate(
     models: &[String],
     sets: &[String],
     series: Option<PathBuf>,
+    plot: Option<PathBuf>,
 ) -> Result<(), Failure> {
     let cfg = load(file, sets)?;
     if cfg.grid.is_some() {
@@ -91,28 +232,203 @@ fn run_simulate(
     }
     let scenario = Scenario::from_config(&cfg).map_err(Failure::input)?;
     let n = cfg.arm.links.len();
-    let models = if models.is_empty() { cfg.simulation.models.clone() } else { models.to_vec() };
+    let models = if models.is_empty() {
+        cfg.simulation.models.clone()
+    } else {
+        models.to_vec()
+    };
     for m in &models {
         parse_model(m, n).map_err(Failure::input)?;
     }
     let mut runs = Vec::with_capacity(models.len());
     for m in &models {
-        let run = scenario.simulate(m, series.is_some()).map_err(Failure::runtime)?;
+        let run = scenario
+            .simulate(m, series.is_some() || plot.is_some())
+            .map_err(Failure::runtime)?;
         runs.push(run);
     }
     print!("{}", output::metrics_table(&runs));
-    let metric = DomainMetric::parse(&cfg.metrics.domain_metric)
-        .ok_or_else(|| Failure::input(format!("metrics.domain_metric `{}` is unknown", cfg.metrics.domain_metric)))?;
+    let metric = DomainMetric::parse(&cfg.metrics.domain_metric).ok_or_else(|| {
+        Failure::input(format!(
+            "metrics.domain_metric `{}` is unknown",
+            cfg.metrics.domain_metric
+        ))
+    })?;
     if let Some(d) = domain_of(&runs, n, metric, cfg.metrics.eps) {
-        println!("{}", output::domain_line(&d, &cfg.metrics.domain_metric, cfg.metrics.eps));
+        println!(
+            "{}",
+            output::domain_line(&d, &cfg.metrics.domain_metric, cfg.metrics.eps)
+        );
     }
     if let Some(path) = series {
-        let f = std::fs::File::create(&path)
-            .map_err(|e| Failure::runtime(format!("cannot write series {}: {e}", path.display())))?;
+        let f = std::fs::File::create(&path).map_err(|e| {
+            Failure::runtime(format!("cannot write series {}: {e}", path.display()))
+        })?;
         output::write_series(std::io::BufWriter::new(f), n, &runs)
             .map_err(|e| Failure::runtime(format!("writing series {}: {e}", path.display())))?;
         eprintln!("series written to {}", path.display());
     }
+    if let Some(path) = plot {
+        output::study::draw_point_figures(&runs, n, &path).map_err(Failure::runtime)?;
+        eprintln!("figures written to {}", path.display());
+    }
+    Ok(())
+}
+
+fn parse_sets(sets: &[String]) -> Result<Vec<(String, String)>, Failure> {
+    sets.iter()
+        .map(|s| parse_set(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(Failure::input)
+}
+
+struct RunArgs {
+    file: PathBuf,
+    out: Option<PathBuf>,
+    sets: Vec<String>,
+    threads: Option<usize>,
+    force: bool,
+    resume: bool,
+    shard: Option<String>,
+    chunk_points: Option<usize>,
+    yes: bool,
+    max_points: usize,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), Failure> {
+    let bad = || {
+        Failure::input(format!(
+            "--shard `{s}`: expected K/N with 0 <= K < N, e.g. 0/4"
+        ))
+    };
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if n == 0 || k >= n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+fn study_failure(e: flexsweep::sweep::StudyRunError) -> Failure {
+    if e.is_bad_input() {
+        Failure::input(e)
+    } else {
+        Failure::runtime(e)
+    }
+}
+
+fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
+    if let Some(t) = threads {
+        if t == 0 {
+            return Err(Failure::input("--threads must be at least 1"));
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .map_err(Failure::runtime)?;
+    }
+    Ok(())
+}
+
+fn run_sweep(a: RunArgs) -> Result<(), Failure> {
+    let file = &a.file;
+    let plan = Plan::load(file, &parse_sets(&a.sets)?).map_err(Failure::input)?;
+    if plan.n_points() > a.max_points && !a.yes {
+        return Err(Failure::input(format!(
+            "{}: the grid has {} points, more than --max-points {}; pass --yes to run it \
+             (`sweep validate` estimates the cost)",
+            file.display(),
+            plan.n_points(),
+            a.max_points
+        )));
+    }
+    let shard = a.shard.as_deref().map(parse_shard).transpose()?;
+    set_threads(a.threads)?;
+    let out_dir = a.out.unwrap_or_else(|| {
+        let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
+        PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
+    });
+    if let Some(0) = a.chunk_points {
+        return Err(Failure::input("--chunk-points must be at least 1"));
+    }
+    let options = StudyOptions {
+        out_dir: out_dir.clone(),
+        force: a.force,
+        resume: a.resume,
+        shard,
+        run: RunOptions {
+            chunk_points: a
+                .chunk_points
+                .unwrap_or_else(|| RunOptions::default_chunk_points(plan.models.len())),
+            progress: std::io::stderr().is_terminal(),
+        },
+    };
+    eprintln!(
+        "{} points x {} models = {} simulations on {} threads (cpu){}",
+        plan.n_points(),
+        plan.models.len(),
+        plan.n_items(),
+        rayon::current_num_threads(),
+        shard
+            .map(|(k, n)| format!(", shard {k}/{n}"))
+            .unwrap_or_default()
+    );
+    let report = run_study(&plan, &options).map_err(study_failure)?;
+    if report.resumed_chunks > 0 {
+        eprintln!(
+            "resumed: {} chunks were already done",
+            report.resumed_chunks
+        );
+    }
+    if !report.comparison.is_empty() {
+        print!(
+            "{}",
+            output::study::comparison_table(&plan, &report.comparison)
+        );
+    }
+    print_summary(&report, &out_dir);
+    Ok(())
+}
+
+fn print_summary(report: &flexsweep::sweep::StudyReport, out_dir: &std::path::Path) {
+    println!(
+        "{} simulations ({} completed, {} invalid, {} diverged) of {} points in {:.1} s, {:.2} simulations/s on {} threads -> {}",
+        report.counts.items,
+        report.counts.completed,
+        report.counts.invalid,
+        report.counts.diverged,
+        report.points,
+        report.wall_s,
+        report.simulations_per_s,
+        report.threads,
+        out_dir.display()
+    );
+}
+
+fn run_merge(shards: &[PathBuf], out: &std::path::Path, force: bool) -> Result<(), Failure> {
+    let report = flexsweep::sweep::merge(shards, out, force).map_err(study_failure)?;
+    print_summary(&report, out);
+    Ok(())
+}
+
+fn run_validate(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {
+    let plan = Plan::load(file, &parse_sets(sets)?).map_err(Failure::input)?;
+    let v = flexsweep::sweep::validate(&plan);
+    println!(
+        "{} points x {} models = {} simulations; {} invalid points; estimated {} RK4 steps in total",
+        v.points,
+        plan.models.len(),
+        v.simulations,
+        v.invalid_points,
+        v.steps
+    );
+    for (p, reason) in &v.examples {
+        println!("  point {p} invalid: {reason}");
+    }
+    println!("axes: {}", plan.axis_names().join(", "));
     Ok(())
 }
 
@@ -126,14 +442,28 @@ fn run_modes(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {
     for i in 0..n {
         let (m, j) = arm.tip_load(i);
         let w = modes::link_frequencies(arm, i);
-        let shown: Vec<String> = w.iter().take(4).map(|w| format!("{w:.3} rad/s ({:.3} Hz)", hz(*w))).collect();
-        println!("  link {} (tip mass {m} kg, tip inertia {j} kg m^2): {}", i + 1, shown.join(", "));
+        let shown: Vec<String> = w
+            .iter()
+            .take(4)
+            .map(|w| format!("{w:.3} rad/s ({:.3} Hz)", hz(*w)))
+            .collect();
+        println!(
+            "  link {} (tip mass {m} kg, tip inertia {j} kg m^2): {}",
+            i + 1,
+            shown.join(", ")
+        );
     }
     let ff = Chain::new(arm, &vec![true; n]);
-    let x0 = scenario.initial_coordinates(&ff).map_err(Failure::runtime)?;
+    let x0 = scenario
+        .initial_coordinates(&ff)
+        .map_err(Failure::runtime)?;
     for (label, locked) in [("joints locked", true), ("joints free", false)] {
         let w = modes::linearised_frequencies(&ff, &x0, locked);
-        let shown: Vec<String> = w.iter().take(6).map(|w| format!("{w:.3} ({:.3} Hz)", hz(*w))).collect();
+        let shown: Vec<String> = w
+            .iter()
+            .take(6)
+            .map(|w| format!("{w:.3} ({:.3} Hz)", hz(*w)))
+            .collect();
         println!(
             "arm at q_start, all links flexible, {label}: {} ... highest {:.1} rad/s",
             shown.join(", "),

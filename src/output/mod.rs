@@ -1,6 +1,9 @@
 //! What a person reads and a program parses: metrics tables, time-series CSV, frequency
 //! tables. It formats results and never computes physics.
 
+pub mod plot;
+pub mod study;
+
 use crate::metrics::{DomainDecision, Metrics};
 use crate::simulate::{ModelRun, Outcome};
 use std::fmt::Write as _;
@@ -40,12 +43,16 @@ pub fn write_series<W: Write>(out: W, n: usize, runs: &[ModelRun]) -> csv::Resul
     Ok(())
 }
 
-/// Shortest text that reads back as the same f64 (Rust's `Display` round-trips).
+/// Shortest text that reads back as the same f64 (Rust's `Display` and `LowerExp` both
+/// round-trip): plain for 1e-4 <= |v| < 1e9 and zero, scientific otherwise, so that 1.7e-11
+/// is not written with ten leading zeros. Empty when not finite.
 pub fn fmt_num(v: f64) -> String {
-    if v.is_finite() {
+    if !v.is_finite() {
+        String::new()
+    } else if v == 0.0 || (1e-4..1e9).contains(&v.abs()) {
         format!("{v}")
     } else {
-        String::new()
+        format!("{v:e}")
     }
 }
 
@@ -80,7 +87,14 @@ fn write_metrics(out: &mut String, m: &Metrics) {
     let _ = writeln!(
         out,
         "  {:<6} {:>12} {:>9} {:>11} {:>11} {:>11} {:>11} {:>12}",
-        "joint", "err_max rad", "err_pct", "paper_err%", "tau_peak Nm", "tau_rms Nm", "defl_max m", "stress_max Pa"
+        "joint",
+        "err_max rad",
+        "err_pct",
+        "paper_err%",
+        "tau_peak Nm",
+        "tau_rms Nm",
+        "defl_max m",
+        "stress_max Pa"
     );
     for j in 0..n {
         let _ = writeln!(

@@ -1,0 +1,318 @@
+//! `sweep run` end to end on a tiny grid: files, invalid points, thread-count independence,
+//! results equal to a direct simulation, pivots equal to rows, domains following MODEL.md.
+
+use flexsweep::config::Config;
+use flexsweep::metrics::{classify, Domain, DomainMetric, Metrics};
+use flexsweep::simulate::Scenario;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The paper arm, 1 mode per link, a 3 x 2 grid of vm (one value impossible: vm < |dq|/t_f)
+/// and the stiffness of both links, with one heatmap.
+fn tiny_study() -> String {
+    let paper = std::fs::read_to_string("sweeps/paper.toml").unwrap();
+    let body = &paper[..paper.find("\n[grid]").unwrap()];
+    let body = body.replace("elements = 4", "elements = 4\nmodes = 1");
+    format!(
+        "{body}
+[grid]
+\"trajectory.vm\" = [2.0, 3.4558, 4.7124]
+\"arm.links.*.E\" = [2.0e11, 2.0e12]
+
+[[output.heatmap]]
+x = \"vm\"
+y = \"E\"
+metric = \"err_pct_2\"
+model = \"FF\"
+"
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn sweep(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sweep"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+/// Run the tiny study once per thread count (cached across tests by folder).
+fn run_tiny(dir: &Path, threads: &str) -> PathBuf {
+    let study = dir.join("tiny.toml");
+    std::fs::write(&study, tiny_study()).unwrap();
+    let out = dir.join(format!("out{threads}"));
+    let o = sweep(&[
+        "run",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--threads",
+        threads,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+fn read_rows(path: &Path) -> Vec<HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            h.iter()
+                .cloned()
+                .zip(rec.iter().map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_tiny_sweep_end_to_end() {
+    let dir = scratch("sweep_e2e");
+    let one = run_tiny(&dir, "1");
+    let two = run_tiny(&dir, "2");
+
+    // Thread-count independence, byte for byte.
+    for f in [
+        "results.csv",
+        "domains.csv",
+        "boundaries.csv",
+        "heatmap_err_pct_2_FF.csv",
+    ] {
+        let (a, b) = (
+            std::fs::read(one.join(f)).unwrap(),
+            std::fs::read(two.join(f)).unwrap(),
+        );
+        assert!(
+            !a.is_empty() && a == b,
+            "{f} differs between 1 and 2 threads"
+        );
+    }
+
+    // Rows: 6 points x 3 models; vm = 2 is impossible and costs nothing.
+    let rows = read_rows(&one.join("results.csv"));
+    assert_eq!(rows.len(), 18);
+    let invalid: Vec<_> = rows.iter().filter(|r| r["valid"] == "false").collect();
+    assert_eq!(invalid.len(), 6);
+    for r in &invalid {
+        assert_eq!(r["vm"], "2");
+        assert!(r["reason"].contains("vm"), "{}", r["reason"]);
+        assert_eq!(r["err_max_1"], "");
+    }
+    // The derived column t_acc_j = t_f - |dq| / vm.
+    let r = rows.iter().find(|r| r["vm"] == "3.4558").unwrap();
+    let t_acc: f64 = r["t_acc_1"].parse().unwrap();
+    assert!((t_acc - (0.6 - std::f64::consts::FRAC_PI_2 / 3.4558)).abs() < 1e-12);
+
+    // A row equals a direct simulation of the same point, to the last bit.
+    let text = tiny_study();
+    let sets = [
+        ("trajectory.vm".to_string(), "4.7124".to_string()),
+        ("arm.links.0.E".to_string(), "2.0e12".to_string()),
+        ("arm.links.1.E".to_string(), "2.0e12".to_string()),
+    ];
+    let cfg = Config::from_toml_str(&text, "tiny", Path::new("sweeps"), &sets).unwrap();
+    let direct = Scenario::from_config(&cfg)
+        .unwrap()
+        .simulate("FF", false)
+        .unwrap();
+    let m = direct.metrics.unwrap();
+    let row = rows
+        .iter()
+        .find(|r| r["model"] == "FF" && r["vm"] == "4.7124" && r["E"] == "2000000000000")
+        .expect("row of the point");
+    for j in 0..2 {
+        assert_eq!(
+            row[&format!("err_max_{}", j + 1)].parse::<f64>().unwrap(),
+            m.err_max[j]
+        );
+        assert_eq!(
+            row[&format!("tau_rms_{}", j + 1)].parse::<f64>().unwrap(),
+            m.tau_rms[j]
+        );
+    }
+    assert_eq!(row["tip_err_max"].parse::<f64>().unwrap(), m.tip_err_max);
+
+    // Domains follow MODEL.md's rule, recomputed here from the rows' err_pct.
+    let domains = read_rows(&one.join("domains.csv"));
+    assert_eq!(domains.len(), 6);
+    for d in &domains {
+        let of = |model: &str| {
+            rows.iter()
+                .find(|r| r["model"] == model && r["vm"] == d["vm"] && r["E"] == d["E"])
+                .unwrap()
+        };
+        if d["vm"] == "2" {
+            assert_eq!(d["domain"], "");
+            assert!(d["reason"].starts_with("invalid"), "{}", d["reason"]);
+            continue;
+        }
+        let pct = |r: &HashMap<String, String>, j: usize| {
+            r[&format!("err_pct_{j}")].parse::<f64>().unwrap()
+        };
+        let dist = |a: &str| {
+            (1..=2)
+                .map(|j| (pct(of(a), j) - pct(of("FF"), j)).abs())
+                .fold(0.0, f64::max)
+        };
+        let (d_rr, d_rf) = (dist("RR"), dist("RF"));
+        let want = if d_rr <= 1.0 {
+            "rigid"
+        } else if d_rf <= 1.0 {
+            "semi-elastic"
+        } else {
+            "flexible"
+        };
+        assert_eq!(d["domain"], want, "{d:?}");
+        assert_eq!(d["d_RR"].parse::<f64>().unwrap(), d_rr);
+    }
+    // Stiffer links are more rigid: at vm 4.7124, E x10 lowers FF's error.
+    let ff = |e: &str| {
+        rows.iter()
+            .find(|r| r["model"] == "FF" && r["vm"] == "4.7124" && r["E"] == e)
+            .unwrap()["err_pct_2"]
+            .parse::<f64>()
+            .unwrap()
+    };
+    assert!(ff("2000000000000") < ff("200000000000"));
+
+    // The pivot: first column E, header vm, cells equal to the FF rows' err_pct_2.
+    let mut p = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_path(one.join("heatmap_err_pct_2_FF.csv"))
+        .unwrap();
+    let cells: Vec<Vec<String>> = p
+        .records()
+        .map(|r| r.unwrap().iter().map(String::from).collect())
+        .collect();
+    assert_eq!(cells[0][1..], ["2", "3.4558", "4.7124"]);
+    for line in &cells[1..] {
+        for (k, vm) in cells[0][1..].iter().enumerate() {
+            let e: f64 = line[0].parse().unwrap();
+            let row = rows
+                .iter()
+                .find(|r| {
+                    r["model"] == "FF" && r["vm"] == *vm && r["E"].parse::<f64>().unwrap() == e
+                })
+                .unwrap();
+            assert_eq!(line[k + 1], row["err_pct_2"], "cell vm {vm}, E {e}");
+        }
+    }
+
+    // Pictures are real files; the manifest counts what happened.
+    for f in ["heatmap_err_pct_2_FF.png", "domain_map.png"] {
+        let bytes = std::fs::read(one.join(f)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+        assert!(bytes.len() > 5_000, "{f}: {} bytes", bytes.len());
+    }
+    for f in ["heatmap_err_pct_2_FF.svg", "domain_map.svg"] {
+        let svg = std::fs::read_to_string(one.join(f)).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("vm"), "{f}");
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["simulations"], 18);
+    assert_eq!(manifest["invalid"], 6);
+    assert_eq!(manifest["threads"], 1);
+    assert_eq!(manifest["config"]["trajectory"]["t_f"], 0.6);
+
+    // A second run into the same folder is refused without --force.
+    let study = dir.join("tiny.toml");
+    let o = sweep(&[
+        "run",
+        study.to_str().unwrap(),
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+}
+
+#[test]
+fn validate_counts_points_simulations_and_invalid_points() {
+    let dir = scratch("sweep_validate");
+    let study = dir.join("tiny.toml");
+    std::fs::write(&study, tiny_study()).unwrap();
+    let o = sweep(&["validate", study.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success());
+    assert!(
+        out.contains("6 points x 3 models = 18 simulations; 2 invalid points"),
+        "{out}"
+    );
+    // The estimate is t_end / dt per valid simulation: RR alone takes 0.6 s / 1 ms = 600 steps.
+    let steps: u64 = out
+        .split("estimated ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(steps > 4 * 3 * 600, "{steps}");
+}
+
+fn metrics_with(err_pct: [f64; 2]) -> Metrics {
+    Metrics {
+        err_max: err_pct.to_vec(),
+        err_pct: err_pct.to_vec(),
+        paper_err: vec![0.0; 2],
+        tip_err_max: 0.0,
+        tip_err_tf: 0.0,
+        defl_max: vec![0.0; 2],
+        residual_amp: None,
+        settle_time: None,
+        settled: None,
+        tau_peak: vec![0.0; 2],
+        tau_rms: vec![0.0; 2],
+        energy: 0.0,
+        stress_max: vec![0.0; 2],
+        yielded: vec![false; 2],
+    }
+}
+
+#[test]
+fn the_domain_rule_on_constructed_cases() {
+    let ff = metrics_with([10.0, 20.0]);
+    let m = DomainMetric::ErrPct;
+    // RR within eps of FF on the worst joint: rigid.
+    let d = classify(
+        &metrics_with([9.5, 19.2]),
+        &metrics_with([0.0, 0.0]),
+        &ff,
+        m,
+        1.0,
+    );
+    assert_eq!(d.domain, Domain::Rigid);
+    assert!((d.d_rr - 0.8).abs() < 1e-12, "{}", d.d_rr);
+    // RR off by 5 on joint 2, RF within: semi-elastic.
+    let d = classify(
+        &metrics_with([10.0, 15.0]),
+        &metrics_with([10.2, 19.5]),
+        &ff,
+        m,
+        1.0,
+    );
+    assert_eq!(d.domain, Domain::SemiElastic);
+    assert!((d.d_rf - 0.5).abs() < 1e-12);
+    // Neither: flexible; a NaN distance (a diverged model) never counts as within.
+    let d = classify(
+        &metrics_with([1.0, 1.0]),
+        &metrics_with([f64::NAN, 19.9]),
+        &ff,
+        m,
+        1.0,
+    );
+    assert_eq!(d.domain, Domain::Flexible);
+    assert_eq!((d.e_rr, d.e_rf, d.e_ff), (1.0, 19.9, 20.0));
+}
