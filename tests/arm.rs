@@ -28,8 +28,15 @@ fn paper_arm() -> ArmParams {
         payload_inertia: 0.0,
         links: vec![paper_link(), paper_link()],
         joints: vec![
-            JointParams { kf: 0.1, ..Default::default() },
-            JointParams { kf: 0.1, motor_mass: 0.12, ..Default::default() },
+            JointParams {
+                kf: 0.1,
+                ..Default::default()
+            },
+            JointParams {
+                kf: 0.1,
+                motor_mass: 0.12,
+                ..Default::default()
+            },
         ],
     }
 }
@@ -99,7 +106,11 @@ fn flexible_mass_matrix_at_rest_is_the_consistent_fe_mass() {
         tip_inertia: 0.0,
     });
     let mqq = 0.468 * 0.25 / 3.0 + 0.2 * 0.25;
-    assert!((m[(0, 0)] - mqq).abs() < 1e-13, "M_qq {} vs {mqq}", m[(0, 0)]);
+    assert!(
+        (m[(0, 0)] - mqq).abs() < 1e-13,
+        "M_qq {} vs {mqq}",
+        m[(0, 0)]
+    );
     for a in 0..8 {
         for b in 0..8 {
             assert!(
@@ -115,18 +126,33 @@ fn flexible_mass_matrix_at_rest_is_the_consistent_fe_mass() {
     let mut mqe_fe = nalgebra::DVector::<f64>::zeros(8);
     for k in 0..=steps {
         let x = k as f64 * h;
-        let wgt = if k == 0 || k == steps { 1.0 } else if k % 2 == 1 { 4.0 } else { 2.0 };
+        let wgt = if k == 0 || k == steps {
+            1.0
+        } else if k % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
         let (rw, _, _) = beam.rows_at(x);
         mqe_fe += rw * (wgt * h / 3.0 * x * 0.936);
     }
     let (rw_tip, _, _) = beam.rows_at(0.5);
     mqe_fe += rw_tip * (0.2 * 0.5);
     for a in 0..8 {
-        assert!((m[(0, 1 + a)] - mqe_fe[a]).abs() < 1e-11, "M_qe[{a}] {} vs {}", m[(0, 1 + a)], mqe_fe[a]);
+        assert!(
+            (m[(0, 1 + a)] - mqe_fe[a]).abs() < 1e-11,
+            "M_qe[{a}] {} vs {}",
+            m[(0, 1 + a)],
+            mqe_fe[a]
+        );
     }
 }
 
-const BETA_L: [f64; 3] = [1.875_104_068_711_961, 4.694_091_132_974_175, 7.854_757_438_237_613];
+const BETA_L: [f64; 3] = [
+    1.875_104_068_711_961,
+    4.694_091_132_974_175,
+    7.854_757_438_237_613,
+];
 
 fn single_link_arm(tip_mass: f64) -> ArmParams {
     let mut arm = paper_arm();
@@ -147,10 +173,16 @@ fn clamped_free_frequencies_converge_to_euler_bernoulli() {
         let w = flexsweep::arm::modes::link_frequencies(&arm, 0);
         let err1 = (w[0] / (BETA_L[0].powi(2) * base) - 1.0).abs();
         if ne == 4 {
-            assert!(err1 < 1e-3, "first mode at 4 elements off by {err1:e} (limit 0.1 %)");
+            assert!(
+                err1 < 1e-3,
+                "first mode at 4 elements off by {err1:e} (limit 0.1 %)"
+            );
             let err2 = (w[1] / (BETA_L[1].powi(2) * base) - 1.0).abs();
             let err3 = (w[2] / (BETA_L[2].powi(2) * base) - 1.0).abs();
-            assert!(err2 < 5e-3 && err3 < 3e-2, "modes 2, 3 at 4 elements: {err2:e} {err3:e}");
+            assert!(
+                err2 < 5e-3 && err3 < 3e-2,
+                "modes 2, 3 at 4 elements: {err2:e} {err3:e}"
+            );
         }
         assert!(err1 < prev_err, "first-mode error must fall as N_e grows");
         // FE with consistent mass is an upper bound (Rayleigh-Ritz).
@@ -166,7 +198,11 @@ fn tip_mass_root(r: f64, lo: f64, hi: f64) -> f64 {
     assert!(f(a) * f(c) < 0.0, "bracket");
     for _ in 0..200 {
         let mid = 0.5 * (a + c);
-        if f(a) * f(mid) <= 0.0 { c = mid } else { a = mid }
+        if f(a) * f(mid) <= 0.0 {
+            c = mid
+        } else {
+            a = mid
+        }
     }
     0.5 * (a + c)
 }
@@ -181,8 +217,14 @@ fn tip_mass_frequencies_match_the_frequency_equation() {
         let b1 = tip_mass_root(ratio, 0.5, BETA_L[0]);
         let b2 = tip_mass_root(ratio, BETA_L[0] + 0.3, BETA_L[1]);
         let (e1, e2) = (w[0] / (b1 * b1 * base) - 1.0, w[1] / (b2 * b2 * base) - 1.0);
-        assert!(e1.abs() < 1e-4, "ratio {ratio}: mode 1 off by {e1:e} (limit 1e-4 at 8 elements)");
-        assert!(e2.abs() < 1e-3, "ratio {ratio}: mode 2 off by {e2:e} (limit 1e-3)");
+        assert!(
+            e1.abs() < 1e-4,
+            "ratio {ratio}: mode 1 off by {e1:e} (limit 1e-4 at 8 elements)"
+        );
+        assert!(
+            e2.abs() < 1e-3,
+            "ratio {ratio}: mode 2 off by {e2:e} (limit 1e-3)"
+        );
     }
 }
 
@@ -195,14 +237,22 @@ fn static_cantilever_sag_matches_beam_theory() {
     let mut defl = [0.0];
     f.tip_and_deflections(&x, &mut defl);
     let want = -0.936 * 9.81 * 0.5_f64.powi(4) / (8.0 * 18.0);
-    assert!((defl[0] / want - 1.0).abs() < 1e-9, "sag {} vs {want}", defl[0]);
+    assert!(
+        (defl[0] / want - 1.0).abs() < 1e-9,
+        "sag {} vs {want}",
+        defl[0]
+    );
     // A tip load P adds P L^3 / (3 EI).
     let arm = single_link_arm(0.3);
     let f = Chain::new(&arm, &[true]);
     let x = flexsweep::arm::modes::static_equilibrium(&f, &[0.0]).unwrap();
     f.tip_and_deflections(&x, &mut defl);
     let want = want - 0.3 * 9.81 * 0.125 / (3.0 * 18.0);
-    assert!((defl[0] / want - 1.0).abs() < 1e-9, "sag with tip mass {} vs {want}", defl[0]);
+    assert!(
+        (defl[0] / want - 1.0).abs() < 1e-9,
+        "sag with tip mass {} vs {want}",
+        defl[0]
+    );
 }
 
 #[test]
@@ -220,7 +270,10 @@ fn modal_basis_reproduces_full_fe_frequencies() {
         let a = flexsweep::arm::modes::linearised_frequencies(&full, &x0, locked);
         let b = flexsweep::arm::modes::linearised_frequencies(&modal, &x0, locked);
         for (wa, wb) in a.iter().zip(&b) {
-            assert!((wa - wb).abs() < 1e-7 * (1.0 + wa), "locked={locked}: {wa} vs {wb}");
+            assert!(
+                (wa - wb).abs() < 1e-7 * (1.0 + wa),
+                "locked={locked}: {wa} vs {wb}"
+            );
         }
     }
 }

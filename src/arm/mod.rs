@@ -9,7 +9,6 @@ pub use chain::{Chain, Workspace};
 
 use crate::config::ArmConfig;
 
-
 /// One link's physical parameters (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinkParams {
