@@ -256,7 +256,10 @@ pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, Stu
         false,
     )?;
     let total = if resumed_chunks > 0 {
-        count_rows(&dir.join("results.csv"))?
+        Counts {
+            sim_s: counts.sim_s,
+            ..count_rows(&dir.join("results.csv"))?
+        }
     } else {
         counts
     };
@@ -353,6 +356,9 @@ fn write_manifest(
         "rk4_steps": report.counts.steps,
         "wall_time_s": report.wall_s,
         "simulations_per_s": report.simulations_per_s,
+        "simulation_s": report.counts.sim_s,
+        // share of thread time not spent inside simulations: planning, scheduling, output
+        "engine_overhead": 1.0 - report.counts.sim_s / (report.wall_s * report.threads as f64).max(1e-9),
         "resumed_chunks": report.resumed_chunks,
     });
     if let Some((k, n, range)) = shard {

@@ -32,6 +32,8 @@ pub struct ItemResult {
     pub status: Status,
     pub metrics: Option<Metrics>,
     pub stats: RunStats,
+    /// wall seconds spent inside the simulation (for the engine's overhead figure)
+    pub sim_s: f64,
 }
 
 /// The speed-domain verdict of one point (or why there is none).
@@ -49,6 +51,8 @@ pub struct Counts {
     pub invalid: usize,
     pub diverged: usize,
     pub steps: u64,
+    /// wall seconds spent inside simulations, summed over threads
+    pub sim_s: f64,
 }
 
 /// Run one item: set up its point, simulate its model.
@@ -59,6 +63,7 @@ pub fn run_item(plan: &Plan, setup: &PointSetup, point: usize, model: usize) -> 
         status: Status::Completed,
         metrics: None,
         stats: RunStats::default(),
+        sim_s: 0.0,
     };
     let scenario = match &setup.scenario {
         Ok(s) => s,
@@ -67,7 +72,10 @@ pub fn run_item(plan: &Plan, setup: &PointSetup, point: usize, model: usize) -> 
             return r;
         }
     };
-    match scenario.simulate(&plan.models[model], false) {
+    let start = std::time::Instant::now();
+    let run = scenario.simulate(&plan.models[model], false);
+    r.sim_s = start.elapsed().as_secs_f64();
+    match run {
         Ok(run) => {
             r.stats = run.stats;
             match run.outcome {
@@ -323,6 +331,7 @@ impl Counts {
     pub fn add(&mut self, r: &ItemResult) {
         self.items += 1;
         self.steps += r.stats.steps as u64;
+        self.sim_s += r.sim_s;
         match r.status {
             Status::Invalid(_) => self.invalid += 1,
             Status::Diverged { .. } => self.diverged += 1,
