@@ -93,6 +93,31 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Write (and with --submit, submit) a Slurm job array of N shards and a merge job after it.
+    Slurm {
+        /// study TOML with a [grid] table
+        file: PathBuf,
+        /// array tasks, one shard each
+        #[arg(long)]
+        tasks: usize,
+        #[arg(long)]
+        partition: Option<String>,
+        /// time limit per task, e.g. 02:00:00
+        #[arg(long)]
+        time: Option<String>,
+        /// CPUs per task (the shard's rayon threads)
+        #[arg(long)]
+        cpus_per_task: Option<usize>,
+        /// final merged output folder (shards go to OUT/shards/K, scripts and logs to OUT)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// job name
+        #[arg(long, default_value = "flexsweep")]
+        job_name: String,
+        /// submit with sbatch (array, then merge with --dependency=afterok)
+        #[arg(long)]
+        submit: bool,
+    },
     /// Expand the grid and report its size and estimated cost; runs nothing.
     Validate {
         file: PathBuf,
@@ -189,6 +214,28 @@ fn main() -> ExitCode {
             max_points,
         }),
         Command::Merge { shards, out, force } => run_merge(&shards, &out, force),
+        Command::Slurm {
+            file,
+            tasks,
+            partition,
+            time,
+            cpus_per_task,
+            out,
+            job_name,
+            submit,
+        } => run_slurm(flexsweep::sweep::slurm::SlurmOptions {
+            out_dir: out.unwrap_or_else(|| {
+                let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
+                PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
+            }),
+            study: file,
+            tasks,
+            partition,
+            time,
+            sweep_bin: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("sweep")),
+            cpus_per_task,
+            job_name,
+        }, submit),
         Command::Validate { file, sets } => run_validate(&file, &sets),
         Command::Plot {
             results,
@@ -406,6 +453,24 @@ fn print_summary(report: &flexsweep::sweep::StudyReport, out_dir: &std::path::Pa
         report.threads,
         out_dir.display()
     );
+}
+
+fn run_slurm(opts: flexsweep::sweep::slurm::SlurmOptions, submit: bool) -> Result<(), Failure> {
+    // The study must plan before any job is written.
+    Plan::load(&opts.study, &[]).map_err(Failure::input)?;
+    let s = flexsweep::sweep::slurm::write_and_submit(&opts, submit).map_err(|e| {
+        if e.is_bad_input() {
+            Failure::input(e)
+        } else {
+            Failure::runtime(e)
+        }
+    })?;
+    println!("array script: {}", s.array_script.display());
+    println!("merge script: {}", s.merge_script.display());
+    if let (Some(a), Some(m)) = (&s.array_job, &s.merge_job) {
+        println!("submitted: array job {a}, merge job {m} (afterok:{a})");
+    }
+    Ok(())
 }
 
 fn run_merge(shards: &[PathBuf], out: &std::path::Path, force: bool) -> Result<(), Failure> {
