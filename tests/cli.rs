@@ -37,11 +37,14 @@ const FAST: [&str; 4] = [
 fn simulate_paper_prints_every_model_the_domain_and_writes_the_series() {
     let dir = scratch("cli_simulate");
     let series = dir.join("series.csv");
+    let figure = dir.join("figure.png");
     let mut args = vec![
         "simulate",
         "sweeps/paper.toml",
         "--series",
         series.to_str().unwrap(),
+        "--plot",
+        figure.to_str().unwrap(),
     ];
     args.extend(FAST);
     let out = sweep(&args);
@@ -51,6 +54,9 @@ fn simulate_paper_prints_every_model_the_domain_and_writes_the_series() {
         assert!(stdout.contains(m), "missing `{m}` in\n{stdout}");
     }
     assert!(stderr.contains("[grid] table is ignored"), "{stderr}");
+    let png = std::fs::read(&figure).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(png.len() > 20_000, "the figure has content: {} bytes", png.len());
     // The series: exactly the columns, 601 samples (every 1 ms over 0.6 s) per model.
     let mut r = csv::Reader::from_path(&series).unwrap();
     let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
