@@ -224,7 +224,7 @@ fn domain_map_files_and_bad_label() {
         assert!(has_text(&text, name), "SVG lacks {name:?}");
     }
     assert!(
-        !has_text(&text, "invalid"),
+        !has_text(&text, "no verdict (invalid or diverged)"),
         "no invalid point, no invalid entry"
     );
 

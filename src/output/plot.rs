@@ -695,7 +695,7 @@ impl Picture for DomainPicture<'_> {
         let any_invalid = self.labels.iter().flatten().any(Option::is_none);
         let mut entries = DOMAINS.to_vec();
         if any_invalid {
-            entries.push(("invalid", NAN_GREY));
+            entries.push(("no verdict (invalid or diverged)", NAN_GREY));
         }
         let style = text(19.0).pos(Pos::new(HPos::Left, VPos::Center));
         for (k, (name, colour)) in entries.into_iter().enumerate() {

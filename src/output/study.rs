@@ -442,27 +442,33 @@ pub fn write_boundaries(
     w.flush().map_err(io(path))
 }
 
-/// Boundary curves in the plane of the first two axes (only for grids of exactly two axes).
+/// Boundary curves in the plane of the first two axes (only for grids of exactly two axes),
+/// in drawing coordinates (see [`drawn`]). Where the label changes several times along the
+/// first axis, the curve follows the first change of each kind: the lowest first-axis value at
+/// which the arm leaves (or enters) that domain.
 pub fn boundary_curves(plan: &Plan, crossings: &[Crossing]) -> Vec<Curve> {
     if plan.grid.axes.len() != 2 {
         return vec![];
     }
-    let ys: Vec<f64> = plan.grid.axes[1]
-        .values
-        .iter()
-        .map(|v| crate::sweep::grid::value_as_f64(v).unwrap_or(f64::NAN))
-        .collect();
+    let ys = drawn(plan, 1);
+    let (log_x, _) = axis_scale(plan, 0);
     let mut curves = vec![];
     for (from, to) in [
         (Domain::Rigid, Domain::SemiElastic),
         (Domain::SemiElastic, Domain::Flexible),
     ] {
-        let mut pts: Vec<(f64, f64)> = crossings
+        let mut first: std::collections::BTreeMap<usize, f64> = Default::default();
+        for c in crossings
             .iter()
             .filter(|c| (c.from == from && c.to == to) || (c.from == to && c.to == from))
-            .map(|c| (c.x, ys[c.others[0]]))
+        {
+            let e = first.entry(c.others[0]).or_insert(c.x);
+            *e = e.min(c.x);
+        }
+        let pts: Vec<(f64, f64)> = first
+            .into_iter()
+            .map(|(iy, x)| (if log_x { x.log10() } else { x }, ys[iy]))
             .collect();
-        pts.sort_by(|a, b| a.1.total_cmp(&b.1));
         if !pts.is_empty() {
             curves.push(Curve {
                 label: format!("{} | {}", from.as_str(), to.as_str()),
@@ -471,6 +477,22 @@ pub fn boundary_curves(plan: &Plan, crossings: &[Crossing]) -> Vec<Curve> {
         }
     }
     curves
+}
+
+/// Whether axis `k` is drawn on a log scale (a `log = true` range), and its drawn name.
+fn axis_scale(plan: &Plan, k: usize) -> (bool, String) {
+    let a = &plan.grid.axes[k];
+    let log = a.range.as_ref().is_some_and(|r| r.log);
+    (log, if log { format!("log10 {}", a.name) } else { a.name.clone() })
+}
+
+/// Axis values as drawn: log10 of a log-spaced axis, so its cells are even.
+fn drawn(plan: &Plan, k: usize) -> Vec<f64> {
+    let (log, _) = axis_scale(plan, k);
+    axis_numbers(plan, k)
+        .into_iter()
+        .map(|v| if log { v.log10() } else { v })
+        .collect()
 }
 
 fn axis_numbers(plan: &Plan, k: usize) -> Vec<f64> {
@@ -534,12 +556,20 @@ pub fn write_pictures(
         } else {
             &[]
         };
+        // The pivot keeps the values; the picture draws log axes in log10.
+        let picture = plot::Heatmap {
+            x_name: axis_scale(plan, h.x_axis).1,
+            x: drawn(plan, h.x_axis),
+            y_name: axis_scale(plan, h.y_axis).1,
+            y: drawn(plan, h.y_axis),
+            ..map.clone()
+        };
         for ext in ["csv", "png", "svg"] {
             let path = dir.join(format!("{}.{ext}", h.stem));
             if ext == "csv" {
                 plot::write_pivot_csv(&map, &path)?;
             } else {
-                plot::draw_heatmap(&map, own_curves, &path)?;
+                plot::draw_heatmap(&picture, own_curves, &path)?;
             }
             files.push(path);
         }
@@ -559,7 +589,6 @@ pub fn write_pictures(
             let cell = &mut labels[c[1]][c[0]];
             *cell = Some(cell.map_or(l, |old: u8| old.max(l)));
         }
-        let names = plan.axis_names();
         let title = if plan.grid.axes.len() > 2 {
             "speed domains (most flexible over the other axes)".to_string()
         } else {
@@ -568,10 +597,10 @@ pub fn write_pictures(
         for ext in ["png", "svg"] {
             let path = dir.join(format!("domain_map.{ext}"));
             plot::draw_domain_map(
-                &names[0],
-                &axis_numbers(plan, 0),
-                &names[1],
-                &axis_numbers(plan, 1),
+                &axis_scale(plan, 0).1,
+                &drawn(plan, 0),
+                &axis_scale(plan, 1).1,
+                &drawn(plan, 1),
                 &labels,
                 &curves,
                 &title,

@@ -175,6 +175,34 @@ pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, Stu
     let chunk_points = options.run.chunk_points.max(1);
     let header = journal_header(&hash, &range, chunk_points);
     let mut done = std::collections::BTreeSet::new();
+    if options.resume && !journal_path.exists() && dir.join("results.csv").exists() {
+        // A finished run: nothing is missing; redraw what is derived from its rows.
+        let manifest = std::fs::read_to_string(dir.join("manifest.json")).unwrap_or_default();
+        let same = serde_json::from_str::<serde_json::Value>(&manifest)
+            .ok()
+            .is_some_and(|m| m["config_hash"] == serde_json::Value::String(hash.clone()));
+        if !same {
+            return Err(StudyRunError::Resume {
+                dir: dir.clone(),
+                reason: "its results belong to another config; use --force to replace them".into(),
+            });
+        }
+        let counts = count_rows(&dir.join("results.csv"))?;
+        let mut report = StudyReport {
+            points: points.len(),
+            simulations_per_s: 0.0,
+            counts,
+            wall_s: start.elapsed().as_secs_f64(),
+            threads: rayon::current_num_threads(),
+            files: vec![dir.join("results.csv"), dir.join("domains.csv")],
+            resumed_chunks: points.len().div_ceil(chunk_points),
+            comparison: vec![],
+        };
+        if options.shard.is_none() {
+            finish_pictures(plan, dir, &mut report)?;
+        }
+        return Ok(report);
+    }
     if options.resume && journal_path.exists() {
         let text = std::fs::read_to_string(&journal_path)?;
         let mut lines = text.lines();
