@@ -41,6 +41,8 @@ use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, DeValue};
 use toml::{Spanned, Table, Value};
 
+/// Most keys in a `--set` or grid path.
+pub const MAX_SET_DEPTH: usize = 16;
 /// Most links an arm may have.
 pub const MAX_LINKS: usize = 4;
 /// Most beam elements per flexible link.
@@ -1156,6 +1158,14 @@ fn set_at(
     let segs: Vec<&str> = path.split('.').collect();
     if segs.iter().any(|s| s.is_empty()) {
         return Err(fail(format!("path `{path}` has an empty key")));
+    }
+    // No parameter lies deeper than a few keys; a deep path would only build nested tables
+    // (and overflow the stack of the deserializer).
+    if segs.len() > MAX_SET_DEPTH {
+        return Err(fail(format!(
+            "path has {} keys; no parameter is deeper than {MAX_SET_DEPTH}",
+            segs.len()
+        )));
     }
     // The root is a Table, not a Value; lend it to a Value for the walk and take it back.
     let mut root = Value::Table(std::mem::take(doc));

@@ -59,6 +59,10 @@ use crate::config::{set_value, ConfigError};
 /// Most values of one axis (`steps`, a list, or `sample.n`); the points of a product may be more.
 pub const MAX_AXIS_VALUES: usize = 1_000_000;
 
+/// Most values all axes of one grid may hold together (a memory bound checked before any
+/// value is built).
+pub const MAX_TOTAL_VALUES: usize = 4_000_000;
+
 /// Keys of an axis given as a table.
 const AXIS_KEYS: &[&str] = &["from", "to", "steps", "log", "values", "name"];
 /// Keys of `sample`.
@@ -194,8 +198,27 @@ impl Grid {
 
         let mut names: HashMap<String, String> = HashMap::new();
         let mut axes = Vec::with_capacity(specs.len());
+        // Values held by all axes together: a bound on memory before any is built.
+        let mut total_values = 0usize;
         for spec in specs {
             check_path(&spec.path)?;
+            if matches!(spec.path.split('.').next(), Some("grid" | "output")) {
+                return Err(invalid(
+                    &spec.path,
+                    "an axis sets a parameter of the scenario; [grid] and [output] are not parameters",
+                ));
+            }
+            total_values = total_values.saturating_add(match &spec.source {
+                Source::List(v) => v.len(),
+                Source::Range(_) if sampling => 0,
+                Source::Range(r) => r.steps.unwrap_or(0),
+            });
+            if total_values > MAX_TOTAL_VALUES {
+                return Err(invalid(
+                    &spec.path,
+                    format!("the axes hold more than {MAX_TOTAL_VALUES} values in all"),
+                ));
+            }
             let name = spec.name.unwrap_or_else(|| default_name(&spec.path));
             if let Some(first) = names.insert(name.clone(), spec.path.clone()) {
                 return Err(GridError::DuplicateName {
@@ -258,6 +281,15 @@ impl Grid {
                 }
             }
             Combine::Sample { n, seed, method } => {
+                if n.saturating_mul(axes.len()) > MAX_TOTAL_VALUES {
+                    return Err(invalid(
+                        "sample",
+                        format!(
+                            "{n} draws on {} axes are more than {MAX_TOTAL_VALUES} values in all",
+                            axes.len()
+                        ),
+                    ));
+                }
                 let ranges: Vec<AxisRange> = axes
                     .iter()
                     .map(|axis| axis.range.expect("sampled axes are ranges"))
