@@ -367,6 +367,27 @@ pub fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), usiz
     Ok(())
 }
 
+/// The fastest rate the PD gains add at `x0`: `max_j (kd_j (M^-1)_jj + sqrt(kp_j (M^-1)_jj))`,
+/// with `M^-1` of the whole chain (the joint sees the link's elastic coordinates move with it).
+fn pd_rate(chain: &Chain, x0: &[f64], kp: &[f64], kd: &[f64]) -> f64 {
+    let n = chain.ndof;
+    let mut m = DMatrix::zeros(n, n);
+    let mut bias = vec![0.0; n];
+    let mut ws = chain.workspace();
+    chain.mass_and_bias(x0, &vec![0.0; n], &mut m, &mut bias, &mut ws);
+    let mut rate: f64 = 0.0;
+    for j in 0..chain.n_joints {
+        let mut e = vec![0.0; n];
+        e[j] = 1.0;
+        if cholesky_solve(m.clone().as_mut_slice(), n, &mut e).is_err() {
+            continue;
+        }
+        let minv = e[j];
+        rate = rate.max(kd[j] * minv + (kp[j] * minv).max(0.0).sqrt());
+    }
+    rate
+}
+
 /// Why a configuration does not make a scenario (beyond what the config validation catches).
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -486,6 +507,12 @@ impl Scenario {
                 .unwrap_or(0.0)
         } else {
             modes::omega_max(chain, x0)
+        };
+        // PD feedback adds joint damping kd: a rate kd_j (M^-1)_jj that can outrun every
+        // elastic frequency when a light link sits behind a stiff gain, and RK4 must resolve it.
+        let omega = match &self.actuation {
+            Actuation::Pd { kp, kd } => omega.max(pd_rate(chain, x0, kp, kd)),
+            _ => omega,
         };
         let dt = match self.integrator {
             Integrator::Rk4(StepSize::Fixed(dt)) => dt,

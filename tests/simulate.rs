@@ -317,3 +317,40 @@ fn prescribed_flexible_arm_rings_after_the_move_and_damping_reduces_it() {
     assert_eq!(undamped.settled, Some(false));
     assert!(rd < ru);
 }
+
+#[test]
+fn pd_gains_shrink_the_auto_step_so_rk4_stays_accurate() {
+    // A stiff kd behind light FE links is a fast rate that the elastic frequencies do not show;
+    // the auto step must resolve it. Checked against adaptive Dormand-Prince.
+    let pd = [
+        ("arm.links.0.elements", "2"),
+        ("arm.links.1.elements", "2"),
+        ("actuation.mode", "pd"),
+        ("actuation.kp", "[50.0, 20.0]"),
+        ("actuation.kd", "[2.0, 1.0]"),
+        ("simulation.t_end", "0.75"),
+    ];
+    let rk4 = metrics(&paper_with(&pd), "FF");
+    let mut dp = pd.to_vec();
+    dp.extend([
+        ("simulation.integrator", "dopri5"),
+        ("simulation.rtol", "1e-8"),
+        ("simulation.atol", "1e-10"),
+    ]);
+    let dp5 = metrics(&paper_with(&dp), "FF");
+    for j in 0..2 {
+        let rel = (rk4.err_max[j] - dp5.err_max[j]).abs() / dp5.err_max[j];
+        println!(
+            "joint {}: RK4 {:.6e} DP5 {:.6e} rel {rel:.2e}",
+            j + 1,
+            rk4.err_max[j],
+            dp5.err_max[j]
+        );
+        assert!(rel < 1e-3, "joint {}: {rel:e}", j + 1);
+    }
+    assert!(
+        rk4.tau_peak[0] < 100.0,
+        "torque stays physical: {} N m",
+        rk4.tau_peak[0]
+    );
+}
