@@ -7,6 +7,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod arm;
+pub mod backend;
 pub mod config;
 pub mod integrate;
 pub mod metrics;

@@ -58,6 +58,49 @@ pub struct LinkModel {
     pub mass: f64,
 }
 
+/// A read-only view of one mass point, for packing the GPU tables (`crate::backend::packed`).
+#[derive(Debug, Clone, Copy)]
+pub struct MassPointView<'a> {
+    pub x: f64,
+    pub dm: f64,
+    pub w_row: &'a [f64],
+    /// `S(x)` row-major, `dim * dim`; empty when foreshortening is off or the link is rigid
+    pub s: &'a [f64],
+}
+
+impl MassPoint {
+    fn view(&self) -> MassPointView<'_> {
+        MassPointView {
+            x: self.x,
+            dm: self.dm,
+            w_row: &self.w_row,
+            s: &self.s,
+        }
+    }
+}
+
+impl LinkModel {
+    /// The link's Gauss mass points, in the order [`Chain::mass_and_bias`] visits them.
+    pub fn mass_points(&self) -> impl Iterator<Item = MassPointView<'_>> {
+        self.points.iter().map(MassPoint::view)
+    }
+
+    /// The tip point (`dm = 0`): origin of the next link and carrier of the tip mass.
+    pub fn tip_point(&self) -> MassPointView<'_> {
+        self.tip.view()
+    }
+
+    /// The row mapping elastic coordinates to the tip slope `w'(L)` (empty for a rigid link).
+    pub fn tip_slope_row(&self) -> &[f64] {
+        &self.tip_slope
+    }
+
+    /// Rows mapping elastic coordinates to `w''` at both ends of every element.
+    pub fn curvature_rows(&self) -> &[Vec<f64>] {
+        &self.curvature_rows
+    }
+}
+
 /// The compiled chain of one model (e.g. `RF`) of one arm.
 #[derive(Debug, Clone)]
 pub struct Chain {
@@ -197,9 +240,20 @@ impl Chain {
                 accumulate(msl, bias, ndof, active, &ws.jx, &ws.jy, p.dm, ax, ay + g);
             }
             // The tip: its point mass, and the origin of the next link (carry J and a_c).
-            let (ax, ay) = point_kinematics(fs, link, &link.tip, e, ed, rot, phid, (acox, acoy), ws);
+            let (ax, ay) =
+                point_kinematics(fs, link, &link.tip, e, ed, rot, phid, (acox, acoy), ws);
             if link.tip_mass > 0.0 {
-                accumulate(msl, bias, ndof, active, &ws.jx, &ws.jy, link.tip_mass, ax, ay + g);
+                accumulate(
+                    msl,
+                    bias,
+                    ndof,
+                    active,
+                    &ws.jx,
+                    &ws.jy,
+                    link.tip_mass,
+                    ax,
+                    ay + g,
+                );
             }
             acox = ax;
             acoy = ay;
@@ -459,7 +513,13 @@ fn add_rotary(m: &mut [f64], ndof: usize, active: &[usize], a_phi: &[f64], inert
     }
 }
 
-fn build_rigid(lp: &LinkParams, tip_mass: f64, tip_inertia: f64, hub: f64, e_off: usize) -> LinkModel {
+fn build_rigid(
+    lp: &LinkParams,
+    tip_mass: f64,
+    tip_inertia: f64,
+    hub: f64,
+    e_off: usize,
+) -> LinkModel {
     let mass = lp.rho * lp.area * lp.length;
     let points = gauss_legendre_unit(2)
         .into_iter()
@@ -526,7 +586,8 @@ fn build_flexible(
         None => DMatrix::identity(nodal, nodal),
     };
     let dim = basis.ncols();
-    let project_row = |r: &DVector<f64>| -> Vec<f64> { (basis.transpose() * r).iter().copied().collect() };
+    let project_row =
+        |r: &DVector<f64>| -> Vec<f64> { (basis.transpose() * r).iter().copied().collect() };
     let project_mat = |s: &DMatrix<f64>| -> Vec<f64> {
         let ps = basis.transpose() * s * &basis;
         let mut out = Vec::with_capacity(dim * dim);
@@ -577,7 +638,11 @@ fn build_flexible(
     }
     let stiffness = basis.transpose() * &beam.stiffness * &basis;
     let omega1 = omegas[0];
-    let damping_beta = if lp.zeta > 0.0 { 2.0 * lp.zeta / omega1 } else { 0.0 };
+    let damping_beta = if lp.zeta > 0.0 {
+        2.0 * lp.zeta / omega1
+    } else {
+        0.0
+    };
     LinkModel {
         length: lp.length,
         flexible: true,

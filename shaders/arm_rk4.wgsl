@@ -1,0 +1,929 @@
+// One invocation = one (point, model) simulation of a planar arm: fixed-step RK4 in f32 over
+// a chunk of its step schedule, state kept in storage between chunks, metrics accumulated.
+// The layout constants (MAX_*, P_*, L_*, S_*, I_*, OUT_*, ...) are prepended by
+// src/backend/packed.rs fn wgsl_prelude. Every function has a Rust twin of the same name in
+// src/backend/twin.rs: they must change together.
+
+struct JobHeader {
+    ndof: u32,
+    n_joints: u32,
+    mode: u32,
+    profile: u32,
+    foreshortening: u32,
+    n_segments: u32,
+    tf_segment: u32,
+    max_steps: u32,
+    total_steps: u32,
+    params_base: u32,
+    table_base: u32,
+    pad: u32,
+    link_base: array<u32, LINK_SLOTS>,
+    link_dim: array<u32, LINK_SLOTS>,
+    link_e_off: array<u32, LINK_SLOTS>,
+    link_points: array<u32, LINK_SLOTS>,
+    link_curv: array<u32, LINK_SLOTS>,
+    seg_steps: array<u32, MAX_SEGMENTS>,
+    seg_piece: array<u32, MAX_SEGMENTS>,
+}
+
+struct Chunk {
+    n_jobs: u32,
+    // right-hand-side evaluations per simulation in this dispatch
+    budget: u32,
+    groups_x: u32,
+    // 2: the trip count of the canary loop (not a constant, so it is not unrolled)
+    canary: u32,
+    // 0, unknown to the compiler: keeps it from simplifying Kahan's `(t - sum) - y` to 0
+    zero: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+@group(0) @binding(0) var<storage, read> headers: array<JobHeader>;
+@group(0) @binding(1) var<storage, read> params: array<f32>;
+@group(0) @binding(2) var<storage, read> tables: array<f32>;
+@group(0) @binding(3) var<storage, read_write> state_r: array<f32>;
+@group(0) @binding(4) var<storage, read_write> state_i: array<u32>;
+@group(0) @binding(5) var<uniform> chunk: Chunk;
+
+// This invocation's job and the bases of its state.
+var<private> jid: u32;
+var<private> sb: u32;
+var<private> ib: u32;
+
+// Scratch (the twin's `Scratch`).
+var<private> m: array<f32, MAX_DOF2>;
+var<private> bias: array<f32, MAX_DOF>;
+var<private> forces: array<f32, MAX_DOF>;
+var<private> x: array<f32, MAX_DOF>;
+var<private> xd: array<f32, MAX_DOF>;
+var<private> xdd: array<f32, MAX_DOF>;
+var<private> jx: array<f32, MAX_DOF>;
+var<private> jy: array<f32, MAX_DOF>;
+var<private> jox: array<f32, MAX_DOF>;
+var<private> joy: array<f32, MAX_DOF>;
+var<private> a_phi: array<f32, MAX_DOF>;
+var<private> se: array<f32, MAX_DOF>;
+var<private> q_ref: array<f32, MAX_JOINTS>;
+var<private> qd_ref: array<f32, MAX_JOINTS>;
+var<private> qdd_ref: array<f32, MAX_JOINTS>;
+var<private> tau: array<f32, MAX_JOINTS>;
+var<private> defl: array<f32, MAX_JOINTS>;
+var<private> stress: array<f32, MAX_JOINTS>;
+var<private> y: array<f32, MAX_STATE>;
+var<private> yc: array<f32, MAX_STATE>;
+var<private> k1: array<f32, MAX_STATE>;
+var<private> k: array<f32, MAX_STATE>;
+var<private> acc: array<f32, MAX_STATE>;
+var<private> ytmp: array<f32, MAX_STATE>;
+
+fn par(i: u32) -> f32 {
+    return params[headers[jid].params_base + i];
+}
+
+fn tab(i: u32) -> f32 {
+    return tables[i];
+}
+
+fn link_base(slot: u32) -> u32 {
+    return headers[jid].table_base + headers[jid].link_base[slot];
+}
+
+fn is_finite(v: f32) -> bool {
+    return (bitcast<u32>(v) & 0x7f800000u) != 0x7f800000u;
+}
+
+// GPU twin: src/backend/twin.rs fn sin_cos_f32 must change together
+// sin and cos to a few ulp on any device (Vulkan allows native sin/cos an absolute error of
+// 2^-11): Cody-Waite reduction by pi/2, Cephes polynomials on [-pi/4, pi/4].
+fn sin_cos(v: f32) -> vec2<f32> {
+    let kq = round(v * 0.6366197723675814);
+    var r = v - kq * 1.5703125;
+    r = r - kq * 4.837512969970703e-4;
+    r = r - kq * 7.549789954891882e-8;
+    let z = r * r;
+    let sr = r + r * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * (-1.9515295891e-4)));
+    let cr = 1.0 - 0.5 * z + z * z * (4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5));
+    let q = u32(i32(kq) & 3);
+    if (q == 0u) {
+        return vec2<f32>(sr, cr);
+    } else if (q == 1u) {
+        return vec2<f32>(cr, -sr);
+    } else if (q == 2u) {
+        return vec2<f32>(-sr, -cr);
+    }
+    return vec2<f32>(-cr, sr);
+}
+
+fn state_len() -> u32 {
+    let h = headers[jid].ndof;
+    if (headers[jid].mode == MODE_PRESCRIBED) {
+        return 2u * (h - headers[jid].n_joints);
+    }
+    return 2u * h;
+}
+
+// GPU twin: src/backend/twin.rs fn traj_eval must change together
+fn traj_eval(t: f32, piece: u32) {
+    let nq = headers[jid].n_joints;
+    for (var j = 0u; j < nq; j++) {
+        let code = (piece >> (PIECE_BITS * j)) & 7u;
+        let q0 = par(P_Q_START + j);
+        let q1 = par(P_Q_END + j);
+        let a = par(P_ACCEL + j);
+        let vm = par(P_VM + j);
+        var q = q0;
+        var qd = 0.0;
+        var qdd = 0.0;
+        if (code == PIECE_ACCEL) {
+            q = q0 + 0.5 * a * t * t;
+            qd = a * t;
+            qdd = a;
+        } else if (code == PIECE_CRUISE) {
+            q = q0 + vm * (t - 0.5 * par(P_T_ACC + j));
+            qd = vm;
+        } else if (code == PIECE_DECEL) {
+            let remaining = par(P_TF_J + j) - t;
+            q = q1 - 0.5 * a * remaining * remaining;
+            qd = a * remaining;
+            qdd = -a;
+        } else if (code == PIECE_HOLD) {
+            q = q1;
+        } else if (code == PIECE_POLY) {
+            let tf = par(P_TRAJ_T_F);
+            let u = clamp(t / tf, 0.0, 1.0);
+            let shape = u * u * u * (10.0 + u * (-15.0 + 6.0 * u));
+            let shape_d = u * u * (30.0 + u * (-60.0 + 30.0 * u)) / tf;
+            let shape_dd = u * (60.0 + u * (-180.0 + 120.0 * u)) / (tf * tf);
+            let dq = q1 - q0;
+            if (u >= 1.0) {
+                q = q1;
+            } else {
+                q = q0 + dq * shape;
+            }
+            qd = dq * shape_d;
+            qdd = dq * shape_dd;
+        }
+        q_ref[j] = q;
+        qd_ref[j] = qd;
+        qdd_ref[j] = qdd;
+    }
+}
+
+fn coord(rigid: bool, i: u32) -> f32 {
+    if (rigid) {
+        return q_ref[i];
+    }
+    return x[i];
+}
+
+fn vel(rigid: bool, i: u32) -> f32 {
+    if (rigid) {
+        return qd_ref[i];
+    }
+    return xd[i];
+}
+
+// GPU twin: src/backend/twin.rs fn point_kinematics must change together
+fn point_kinematics(rigid: bool, ndof: u32, pt: u32, dim: u32, e_off: u32, fs: bool, c: f32, sn: f32, phid: f32, acox: f32, acoy: f32) -> vec2<f32> {
+    let w_row = pt + 2u;
+    let s_mat = w_row + dim;
+    var w = 0.0;
+    for (var a = 0u; a < dim; a++) {
+        w += tab(w_row + a) * coord(rigid, e_off + a);
+    }
+    var u = 0.0;
+    if (fs) {
+        for (var a = 0u; a < dim; a++) {
+            var r = 0.0;
+            for (var b = 0u; b < dim; b++) {
+                r += tab(s_mat + a * dim + b) * coord(rigid, e_off + b);
+            }
+            se[a] = r;
+            u -= 0.5 * coord(rigid, e_off + a) * r;
+        }
+    }
+    let px = tab(pt) + u;
+    let py = w;
+    var pdx = 0.0;
+    var pddx = 0.0;
+    var pdy = 0.0;
+    for (var a = 0u; a < dim; a++) {
+        pdy += tab(w_row + a) * vel(rigid, e_off + a);
+    }
+    if (fs) {
+        for (var a = 0u; a < dim; a++) {
+            pdx -= se[a] * vel(rigid, e_off + a);
+            var r = 0.0;
+            for (var b = 0u; b < dim; b++) {
+                r += tab(s_mat + a * dim + b) * vel(rigid, e_off + b);
+            }
+            pddx -= vel(rigid, e_off + a) * r;
+        }
+    }
+    let rpx = c * px - sn * py;
+    let rpy = sn * px + c * py;
+    let rpdx = c * pdx - sn * pdy;
+    let rpdy = sn * pdx + c * pdy;
+    for (var kk = 0u; kk < ndof; kk++) {
+        jx[kk] = jox[kk] - rpy * a_phi[kk];
+        jy[kk] = joy[kk] + rpx * a_phi[kk];
+    }
+    for (var a = 0u; a < dim; a++) {
+        var dpx = 0.0;
+        if (fs) {
+            dpx = -se[a];
+        }
+        let dpy = tab(w_row + a);
+        jx[e_off + a] += c * dpx - sn * dpy;
+        jy[e_off + a] += sn * dpx + c * dpy;
+    }
+    let ax = acox - phid * phid * rpx - 2.0 * phid * rpdy + c * pddx;
+    let ay = acoy - phid * phid * rpy + 2.0 * phid * rpdx + sn * pddx;
+    return vec2<f32>(ax, ay);
+}
+
+// GPU twin: src/backend/twin.rs fn active_column must change together
+fn active_column(ia: u32, i: u32, nq: u32) -> u32 {
+    if (ia <= i) {
+        return ia;
+    }
+    return nq + (ia - i - 1u);
+}
+
+// GPU twin: src/backend/twin.rs fn accumulate must change together
+fn accumulate(ndof: u32, i: u32, nq: u32, e_end: u32, dm: f32, fx: f32, fy: f32) {
+    let n_active = i + 1u + e_end - nq;
+    for (var ia = 0u; ia < n_active; ia++) {
+        let a = active_column(ia, i, nq);
+        let xa = dm * jx[a];
+        let ya = dm * jy[a];
+        bias[a] += xa * fx + ya * fy;
+        if (xa == 0.0 && ya == 0.0) {
+            continue;
+        }
+        for (var ibb = ia; ibb < n_active; ibb++) {
+            let b = active_column(ibb, i, nq);
+            m[a + b * ndof] += xa * jx[b] + ya * jy[b];
+        }
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn add_rotary must change together
+fn add_rotary(ndof: u32, i: u32, nq: u32, e_end: u32, inertia: f32) {
+    let n_active = i + 1u + e_end - nq;
+    for (var ia = 0u; ia < n_active; ia++) {
+        let a = active_column(ia, i, nq);
+        let va = inertia * a_phi[a];
+        if (va == 0.0) {
+            continue;
+        }
+        for (var ibb = ia; ibb < n_active; ibb++) {
+            let b = active_column(ibb, i, nq);
+            m[a + b * ndof] += va * a_phi[b];
+        }
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn mass_and_bias must change together
+fn mass_and_bias(rigid: bool) {
+    let nq = headers[jid].n_joints;
+    var slot0 = 0u;
+    var ndof = headers[jid].ndof;
+    if (rigid) {
+        slot0 = RIGID_SLOT;
+        ndof = nq;
+    }
+    for (var kk = 0u; kk < ndof * ndof; kk++) {
+        m[kk] = 0.0;
+    }
+    for (var kk = 0u; kk < ndof; kk++) {
+        bias[kk] = 0.0;
+        jox[kk] = 0.0;
+        joy[kk] = 0.0;
+        a_phi[kk] = 0.0;
+    }
+    var acox = 0.0;
+    var acoy = 0.0;
+    var phi = 0.0;
+    var phid = 0.0;
+    let g = par(P_G);
+    for (var i = 0u; i < nq; i++) {
+        phi += coord(rigid, i);
+        phid += vel(rigid, i);
+        a_phi[i] = 1.0;
+        let base = link_base(slot0 + i);
+        let dim = headers[jid].link_dim[slot0 + i];
+        let e_off = headers[jid].link_e_off[slot0 + i];
+        let n_points = headers[jid].link_points[slot0 + i];
+        let e_end = e_off + dim;
+        let fs = headers[jid].foreshortening != 0u && dim > 0u;
+        var rec = 2u + dim;
+        if (fs) {
+            rec += dim * dim;
+        }
+        let cs = sin_cos(phi);
+        let sn = cs.x;
+        let c = cs.y;
+        let hub = tab(base + L_HUB_INERTIA);
+        if (hub > 0.0) {
+            add_rotary(ndof, i, nq, e_end, hub);
+        }
+        for (var p = 0u; p < n_points; p++) {
+            let pt = base + L_HEAD + p * rec;
+            let av = point_kinematics(rigid, ndof, pt, dim, e_off, fs, c, sn, phid, acox, acoy);
+            accumulate(ndof, i, nq, e_end, tab(pt + 1u), av.x, av.y + g);
+        }
+        let tip = base + L_HEAD + n_points * rec;
+        let av = point_kinematics(rigid, ndof, tip, dim, e_off, fs, c, sn, phid, acox, acoy);
+        let tip_mass = tab(base + L_TIP_MASS);
+        if (tip_mass > 0.0) {
+            accumulate(ndof, i, nq, e_end, tip_mass, av.x, av.y + g);
+        }
+        acox = av.x;
+        acoy = av.y;
+        let n_active = i + 1u + e_end - nq;
+        for (var ia = 0u; ia < n_active; ia++) {
+            let kk = active_column(ia, i, nq);
+            jox[kk] = jx[kk];
+            joy[kk] = jy[kk];
+        }
+        if (dim > 0u) {
+            let row = tip + rec;
+            var slope = 0.0;
+            var sloped = 0.0;
+            for (var kk = 0u; kk < dim; kk++) {
+                let r = tab(row + kk);
+                slope += r * coord(rigid, e_off + kk);
+                sloped += r * vel(rigid, e_off + kk);
+                a_phi[e_off + kk] = r;
+            }
+            phi += slope;
+            phid += sloped;
+        }
+        let tip_inertia = tab(base + L_TIP_INERTIA);
+        if (tip_inertia > 0.0) {
+            add_rotary(ndof, i, nq, e_end, tip_inertia);
+        }
+    }
+    for (var b = 0u; b < ndof; b++) {
+        for (var a = b + 1u; a < ndof; a++) {
+            m[a + b * ndof] = m[b + a * ndof];
+        }
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn applied_forces must change together
+fn applied_forces(zero_tau: bool) {
+    let nq = headers[jid].n_joints;
+    for (var j = 0u; j < nq; j++) {
+        var tq = tau[j];
+        if (zero_tau) {
+            tq = 0.0;
+        }
+        forces[j] = tq - par(P_KF + j) * x[j] - par(P_FRICTION + j) * xd[j];
+    }
+    for (var l = 0u; l < nq; l++) {
+        let dim = headers[jid].link_dim[l];
+        if (dim == 0u) {
+            continue;
+        }
+        let o = headers[jid].link_e_off[l];
+        let base = link_base(l);
+        var rec = 2u + dim;
+        if (headers[jid].foreshortening != 0u) {
+            rec += dim * dim;
+        }
+        let n_points = headers[jid].link_points[l];
+        let stiff = base + L_HEAD + (n_points + 1u) * rec + dim;
+        let beta = tab(base + L_DAMPING_BETA);
+        for (var a = 0u; a < dim; a++) {
+            var f = 0.0;
+            for (var b = 0u; b < dim; b++) {
+                let kab = tab(stiff + a * dim + b);
+                f += kab * (x[o + b] + beta * xd[o + b]);
+            }
+            forces[o + a] = -f;
+        }
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn inverse_dynamics must change together
+fn inverse_dynamics() {
+    mass_and_bias(true);
+    let n = headers[jid].n_joints;
+    for (var a = 0u; a < n; a++) {
+        var t = bias[a] + par(P_KF + a) * q_ref[a] + par(P_FRICTION + a) * qd_ref[a];
+        for (var b = 0u; b < n; b++) {
+            t += m[a + b * n] * qdd_ref[b];
+        }
+        tau[a] = t;
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn cholesky_solve must change together
+// Returns -1, or the index of the first non-positive pivot.
+fn cholesky_solve(ndof: u32, off: u32, n: u32) -> i32 {
+    for (var j = 0u; j < n; j++) {
+        let jj = (off + j) + (off + j) * ndof;
+        var d = m[jj];
+        for (var kk = 0u; kk < j; kk++) {
+            let jk = (off + j) + (off + kk) * ndof;
+            d -= m[jk] * m[jk];
+        }
+        if (d <= 0.0 || !is_finite(d)) {
+            return i32(j);
+        }
+        d = sqrt(d);
+        m[jj] = d;
+        for (var i = j + 1u; i < n; i++) {
+            var v = m[(off + i) + (off + j) * ndof];
+            for (var kk = 0u; kk < j; kk++) {
+                v -= m[(off + i) + (off + kk) * ndof] * m[(off + j) + (off + kk) * ndof];
+            }
+            m[(off + i) + (off + j) * ndof] = v / d;
+        }
+    }
+    for (var i = 0u; i < n; i++) {
+        var v = xdd[off + i];
+        for (var kk = 0u; kk < i; kk++) {
+            v -= m[(off + i) + (off + kk) * ndof] * xdd[off + kk];
+        }
+        xdd[off + i] = v / m[(off + i) + (off + i) * ndof];
+    }
+    for (var ii = n; ii > 0u; ii--) {
+        let i = ii - 1u;
+        var v = xdd[off + i];
+        for (var kk = i + 1u; kk < n; kk++) {
+            v -= m[(off + kk) + (off + i) * ndof] * xdd[off + kk];
+        }
+        xdd[off + i] = v / m[(off + i) + (off + i) * ndof];
+    }
+    return -1;
+}
+
+// GPU twin: src/backend/twin.rs fn evaluate must change together
+fn evaluate(t: f32, piece: u32) -> i32 {
+    let n = headers[jid].ndof;
+    let nq = headers[jid].n_joints;
+    let mode = headers[jid].mode;
+    traj_eval(t, piece);
+    inverse_dynamics();
+    let prescribed = mode == MODE_PRESCRIBED;
+    if (prescribed) {
+        let ne = n - nq;
+        for (var j = 0u; j < nq; j++) {
+            x[j] = q_ref[j];
+            xd[j] = qd_ref[j];
+        }
+        for (var a = 0u; a < ne; a++) {
+            x[nq + a] = ytmp[a];
+            xd[nq + a] = ytmp[ne + a];
+        }
+    } else {
+        for (var a = 0u; a < n; a++) {
+            x[a] = ytmp[a];
+            xd[a] = ytmp[n + a];
+        }
+        if (mode == MODE_PD) {
+            for (var j = 0u; j < nq; j++) {
+                tau[j] += par(P_KP + j) * (q_ref[j] - x[j]) + par(P_KD + j) * (qd_ref[j] - xd[j]);
+            }
+        }
+    }
+    mass_and_bias(false);
+    applied_forces(prescribed);
+    for (var a = 0u; a < n; a++) {
+        forces[a] -= bias[a];
+    }
+    if (prescribed) {
+        let ne = n - nq;
+        for (var a = 0u; a < ne; a++) {
+            var r = forces[nq + a];
+            for (var j = 0u; j < nq; j++) {
+                r -= m[(nq + a) + j * n] * qdd_ref[j];
+            }
+            xdd[nq + a] = r;
+        }
+        let p = cholesky_solve(n, nq, ne);
+        if (p >= 0) {
+            return p;
+        }
+        for (var j = 0u; j < nq; j++) {
+            xdd[j] = qdd_ref[j];
+        }
+        for (var j = 0u; j < nq; j++) {
+            var tq = -forces[j];
+            for (var b = 0u; b < n; b++) {
+                tq += m[j + b * n] * xdd[b];
+            }
+            tau[j] = tq;
+        }
+    } else {
+        for (var a = 0u; a < n; a++) {
+            xdd[a] = forces[a];
+        }
+        let p = cholesky_solve(n, 0u, n);
+        if (p >= 0) {
+            return p;
+        }
+    }
+    return -1;
+}
+
+// GPU twin: src/backend/twin.rs fn rhs must change together
+fn rhs(t: f32, piece: u32) -> i32 {
+    let p = evaluate(t, piece);
+    if (p >= 0) {
+        return p;
+    }
+    let n = headers[jid].ndof;
+    let nq = headers[jid].n_joints;
+    var half = n;
+    var first = 0u;
+    if (headers[jid].mode == MODE_PRESCRIBED) {
+        half = n - nq;
+        first = nq;
+    }
+    for (var a = 0u; a < half; a++) {
+        k[a] = ytmp[half + a];
+        k[half + a] = xdd[first + a];
+    }
+    return -1;
+}
+
+// GPU twin: src/backend/twin.rs fn tip_and_deflections must change together
+fn tip_and_deflections(rigid: bool) -> vec2<f32> {
+    let nq = headers[jid].n_joints;
+    var slot0 = 0u;
+    if (rigid) {
+        slot0 = RIGID_SLOT;
+    }
+    var ox = 0.0;
+    var oy = 0.0;
+    var phi = 0.0;
+    for (var i = 0u; i < nq; i++) {
+        phi += coord(rigid, i);
+        let base = link_base(slot0 + i);
+        let dim = headers[jid].link_dim[slot0 + i];
+        let e_off = headers[jid].link_e_off[slot0 + i];
+        let n_points = headers[jid].link_points[slot0 + i];
+        let fs = headers[jid].foreshortening != 0u && dim > 0u;
+        var rec = 2u + dim;
+        if (fs) {
+            rec += dim * dim;
+        }
+        let tip = base + L_HEAD + n_points * rec;
+        var w = 0.0;
+        for (var a = 0u; a < dim; a++) {
+            w += tab(tip + 2u + a) * coord(rigid, e_off + a);
+        }
+        var u = 0.0;
+        if (fs) {
+            var accu = 0.0;
+            for (var a = 0u; a < dim; a++) {
+                var r = 0.0;
+                for (var b = 0u; b < dim; b++) {
+                    r += tab(tip + 2u + dim + a * dim + b) * coord(rigid, e_off + b);
+                }
+                accu += coord(rigid, e_off + a) * r;
+            }
+            u = -0.5 * accu;
+        }
+        let px = tab(base + L_LENGTH) + u;
+        let py = w;
+        let cs = sin_cos(phi);
+        ox += cs.y * px - cs.x * py;
+        oy += cs.x * px + cs.y * py;
+        var slope = 0.0;
+        for (var a = 0u; a < dim; a++) {
+            slope += tab(tip + rec + a) * coord(rigid, e_off + a);
+        }
+        phi += slope;
+        if (!rigid) {
+            defl[i] = w;
+        }
+    }
+    return vec2<f32>(ox, oy);
+}
+
+// GPU twin: src/backend/twin.rs fn stresses must change together
+fn stresses() {
+    let nq = headers[jid].n_joints;
+    for (var i = 0u; i < nq; i++) {
+        let base = link_base(i);
+        let dim = headers[jid].link_dim[i];
+        let e_off = headers[jid].link_e_off[i];
+        let n_points = headers[jid].link_points[i];
+        let fs = headers[jid].foreshortening != 0u && dim > 0u;
+        var rec = 2u + dim;
+        if (fs) {
+            rec += dim * dim;
+        }
+        let curv = base + L_HEAD + (n_points + 1u) * rec + dim + dim * dim;
+        var kmax = 0.0;
+        let n_curv = headers[jid].link_curv[i];
+        for (var r = 0u; r < n_curv; r++) {
+            var v = 0.0;
+            for (var a = 0u; a < dim; a++) {
+                v += tab(curv + r * dim + a) * x[e_off + a];
+            }
+            kmax = max(kmax, abs(v));
+        }
+        stress[i] = tab(base + L_STRESS_SCALE) * kmax;
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn kahan_add must change together
+// Compensated sum + v: returns (new sum, new compensation).
+// The sum goes through an opaque identity (xor with a uniform zero), so that a compiler that
+// reassociates floating point (lavapipe does) cannot prove `(t - sum) - yv == 0`.
+fn kahan_add(sum: f32, c: f32, v: f32) -> vec2<f32> {
+    let yv = v - c;
+    let t = bitcast<f32>(bitcast<u32>(sum + yv) ^ chunk.zero);
+    return vec2<f32>(t, (t - sum) - yv);
+}
+
+fn fail(code: u32, t: f32, index: u32, value: f32) {
+    state_i[ib + I_STATUS] = code;
+    state_i[ib + I_FAIL_INDEX] = index;
+    state_r[sb + S_FAIL_T] = t;
+    state_r[sb + S_FAIL_VALUE] = value;
+}
+
+// GPU twin: src/backend/twin.rs fn observe must change together
+fn observe(t: f32, h_step: f32, in_move: bool, at_tf: bool) -> bool {
+    let nq = headers[jid].n_joints;
+    let tip = tip_and_deflections(false);
+    let tip_r = tip_and_deflections(true);
+    stresses();
+    for (var j = 0u; j < nq; j++) {
+        let err = x[j] - q_ref[j];
+        if (abs(err) > RUNAWAY_JOINT_ERROR) {
+            fail(OUT_RUNAWAY_JOINT, t, j, err);
+            return false;
+        }
+        if (abs(defl[j]) > par(P_LENGTH + j)) {
+            fail(OUT_RUNAWAY_DEFL, t, j, defl[j]);
+            return false;
+        }
+    }
+    let dx = tip.x - tip_r.x;
+    let dy = tip.y - tip_r.y;
+    let tip_err = sqrt(dx * dx + dy * dy);
+    if (in_move) {
+        for (var j = 0u; j < nq; j++) {
+            state_r[sb + S_ERR_MAX + j] = max(state_r[sb + S_ERR_MAX + j], abs(x[j] - q_ref[j]));
+        }
+        state_r[sb + S_TIP_ERR_MAX] = max(state_r[sb + S_TIP_ERR_MAX], tip_err);
+    }
+    if (at_tf) {
+        for (var j = 0u; j < nq; j++) {
+            state_r[sb + S_PAPER_ERR + j] = 100.0 * abs(x[j] - q_ref[j]) / par(P_PAPER_REF + j);
+        }
+        state_r[sb + S_TIP_ERR_TF] = tip_err;
+        state_i[ib + I_HAS_TF] = 1u;
+    } else if (!in_move) {
+        state_r[sb + S_RESIDUAL] = max(state_r[sb + S_RESIDUAL], tip_err);
+        if (tip_err > par(P_SETTLE_BAND)) {
+            state_r[sb + S_LAST_OUT] = t;
+            state_i[ib + I_HAS_LAST_OUT] = 1u;
+        }
+    }
+    for (var j = 0u; j < nq; j++) {
+        state_r[sb + S_DEFL_MAX + j] = max(state_r[sb + S_DEFL_MAX + j], abs(defl[j]));
+        state_r[sb + S_STRESS_MAX + j] = max(state_r[sb + S_STRESS_MAX + j], stress[j]);
+        state_r[sb + S_TAU_PEAK + j] = max(state_r[sb + S_TAU_PEAK + j], abs(tau[j]));
+    }
+    if (state_i[ib + I_OBSERVED] > 0u) {
+        for (var j = 0u; j < nq; j++) {
+            let tau0 = state_r[sb + S_PREV_TAU + j];
+            let qd0 = state_r[sb + S_PREV_QD + j];
+            let sq = kahan_add(state_r[sb + S_TAU_SQ + j], state_r[sb + S_TAU_SQ_C + j], 0.5 * h_step * (tau0 * tau0 + tau[j] * tau[j]));
+            state_r[sb + S_TAU_SQ + j] = sq.x;
+            state_r[sb + S_TAU_SQ_C + j] = sq.y;
+            let en = kahan_add(state_r[sb + S_ENERGY], state_r[sb + S_ENERGY_C], 0.5 * h_step * (abs(tau0 * qd0) + abs(tau[j] * xd[j])));
+            state_r[sb + S_ENERGY] = en.x;
+            state_r[sb + S_ENERGY_C] = en.y;
+        }
+    }
+    state_r[sb + S_PREV_T] = t;
+    for (var j = 0u; j < nq; j++) {
+        state_r[sb + S_PREV_TAU + j] = tau[j];
+        state_r[sb + S_PREV_QD + j] = xd[j];
+    }
+    state_i[ib + I_OBSERVED] += 1u;
+    return true;
+}
+
+// GPU twin: src/backend/twin.rs fn start must change together
+fn start() {
+    let n = headers[jid].ndof;
+    let nq = headers[jid].n_joints;
+    let len = state_len();
+    var first = 0u;
+    if (headers[jid].mode == MODE_PRESCRIBED) {
+        first = nq;
+    }
+    for (var a = 0u; a < MAX_STATE; a++) {
+        y[a] = 0.0;
+        yc[a] = 0.0;
+    }
+    for (var a = 0u; a < n - first; a++) {
+        y[a] = par(P_X0 + first + a);
+    }
+    state_i[ib + I_STARTED] = 1u;
+    for (var a = 0u; a < len; a++) {
+        ytmp[a] = y[a];
+    }
+    let p = rhs(0.0, headers[jid].seg_piece[0]);
+    if (p >= 0) {
+        fail(OUT_PIVOT_OBSERVER, 0.0, u32(p), 0.0);
+        return;
+    }
+    for (var a = 0u; a < len; a++) {
+        k1[a] = k[a];
+    }
+    observe(0.0, 0.0, true, false);
+}
+
+fn ytmp_non_finite(len: u32) -> i32 {
+    for (var a = 0u; a < len; a++) {
+        if (!is_finite(ytmp[a])) {
+            return i32(a);
+        }
+    }
+    return -1;
+}
+
+fn y_non_finite(len: u32) -> i32 {
+    for (var a = 0u; a < len; a++) {
+        if (!is_finite(y[a])) {
+            return i32(a);
+        }
+    }
+    return -1;
+}
+
+// GPU twin: src/backend/twin.rs fn run_chunk must change together
+fn run_chunk(budget: u32) {
+    let len = state_len();
+    var done = 0u;
+    if (state_i[ib + I_STARTED] == 0u) {
+        start();
+        done = 1u;
+    } else {
+        for (var a = 0u; a < len; a++) {
+            y[a] = state_r[sb + S_Y + a];
+            yc[a] = state_r[sb + S_YC + a];
+            k1[a] = state_r[sb + S_K1 + a];
+            acc[a] = state_r[sb + S_ACC + a];
+            ytmp[a] = state_r[sb + S_YTMP + a];
+        }
+    }
+    let n_segments = headers[jid].n_segments;
+    loop {
+        if (state_i[ib + I_STATUS] != OUT_RUNNING || done >= budget) {
+            break;
+        }
+        let seg = state_i[ib + I_SEG];
+        if (seg + 1u >= n_segments) {
+            state_i[ib + I_STATUS] = OUT_COMPLETED;
+            break;
+        }
+        if (!rk4_stage(seg, len)) {
+            break;
+        }
+        done += 1u;
+    }
+    for (var a = 0u; a < len; a++) {
+        state_r[sb + S_Y + a] = y[a];
+        state_r[sb + S_YC + a] = yc[a];
+        state_r[sb + S_K1 + a] = k1[a];
+        state_r[sb + S_ACC + a] = acc[a];
+        state_r[sb + S_YTMP + a] = ytmp[a];
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn rk4_stage must change together
+fn rk4_stage(seg: u32, len: u32) -> bool {
+    let n_steps = headers[jid].seg_steps[seg];
+    let i = state_i[ib + I_STEP_IN_SEG];
+    let t0 = par(P_SEG_T0 + seg);
+    let hs = par(P_SEG_H + seg);
+    let last = i + 1u == n_steps;
+    let t = t0 + f32(i) * hs;
+    var t_next = t0 + f32(i + 1u) * hs;
+    if (last) {
+        t_next = par(P_SEG_T1 + seg);
+    }
+    let hh = t_next - t;
+    let half_h = 0.5 * hh;
+    let t_half = t + half_h;
+    let sub = state_i[ib + I_SUB];
+    let piece = headers[jid].seg_piece[seg];
+    if (sub == 0u) {
+        let max_steps = headers[jid].max_steps;
+        if (state_i[ib + I_STEPS] >= max_steps) {
+            fail(OUT_TOO_MANY_STEPS, t, max_steps, 0.0);
+            return false;
+        }
+        for (var a = 0u; a < len; a++) {
+            acc[a] = k1[a];
+            ytmp[a] = y[a] + half_h * k1[a];
+        }
+    }
+    if (sub < 3u) {
+        var ts = t_half;
+        if (sub == 2u) {
+            ts = t_next;
+        }
+        let bad = ytmp_non_finite(len);
+        if (bad >= 0) {
+            fail(OUT_NON_FINITE, ts, u32(bad), ytmp[u32(bad)]);
+            return false;
+        }
+        let p = rhs(ts, piece);
+        if (p >= 0) {
+            fail(OUT_PIVOT, ts, u32(p), 0.0);
+            return false;
+        }
+        for (var a = 0u; a < len; a++) {
+            if (sub == 2u) {
+                acc[a] += k[a];
+            } else {
+                acc[a] += 2.0 * k[a];
+                var w = hh;
+                if (sub == 0u) {
+                    w = half_h;
+                }
+                ytmp[a] = y[a] + w * k[a];
+            }
+        }
+        if (sub == 2u) {
+            let sixth = hh / 6.0;
+            for (var a = 0u; a < len; a++) {
+                let r = kahan_add(y[a], yc[a], sixth * acc[a]);
+                y[a] = r.x;
+                yc[a] = r.y;
+            }
+            let bad_y = y_non_finite(len);
+            if (bad_y >= 0) {
+                fail(OUT_NON_FINITE, t_next, u32(bad_y), y[u32(bad_y)]);
+                return false;
+            }
+            for (var a = 0u; a < len; a++) {
+                ytmp[a] = y[a];
+            }
+        }
+        state_i[ib + I_SUB] = sub + 1u;
+        return true;
+    }
+    // The observation after the step is also the next step's first stage.
+    state_i[ib + I_STEPS] += 1u;
+    var next_piece = piece;
+    if (last) {
+        state_i[ib + I_SEG] = seg + 1u;
+        state_i[ib + I_STEP_IN_SEG] = 0u;
+        next_piece = headers[jid].seg_piece[seg + 1u];
+    } else {
+        state_i[ib + I_STEP_IN_SEG] = i + 1u;
+    }
+    state_i[ib + I_SUB] = 0u;
+    let p = rhs(t_next, next_piece);
+    if (p >= 0) {
+        fail(OUT_PIVOT_OBSERVER, t_next, u32(p), 0.0);
+        return false;
+    }
+    for (var a = 0u; a < len; a++) {
+        k1[a] = k[a];
+    }
+    let tf_seg = headers[jid].tf_segment;
+    return observe(t_next, hh, seg <= tf_seg, last && seg == tf_seg);
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let job = (wg.y * chunk.groups_x + wg.x) * WORKGROUP_SIZE + li;
+    if (job >= chunk.n_jobs) {
+        return;
+    }
+    jid = job;
+    sb = job * S_LEN;
+    ib = job * I_LEN;
+    if (state_i[ib + I_STATUS] != OUT_RUNNING) {
+        return;
+    }
+    run_chunk(chunk.budget);
+    // Mesa's lavapipe (gallivm) ends every loop once a shader has run 65535 loop iterations
+    // in all; a loop that then stops short means this dispatch computed garbage. The host
+    // sizes dispatches to stay far below that and reruns with smaller ones if this fires.
+    var trips = 0u;
+    for (var c = 0u; c < chunk.canary; c++) {
+        trips += 1u;
+    }
+    if (trips != chunk.canary) {
+        state_i[ib + I_CANARY] = 1u;
+    }
+}

@@ -1,0 +1,794 @@
+//! One simulation packed for the GPU kernel and its CPU twin: a `#[repr(C)]` header of counts
+//! and offsets, and flat real tables built on the CPU in f64 (stored as f32 for the device).
+//! It knows the chain and the scenario; it knows nothing of wgpu, dispatches or buffers.
+//!
+//! # Layout
+//!
+//! * [`JobHeader`] (u32 only, one per simulation): sizes, actuation mode, trajectory profile,
+//!   the step schedule (steps and trajectory pieces per segment) and, per link of the model
+//!   chain (slots `0..4`) and of the rigid reference chain (slots `4..8`), where its table starts.
+//! * `params` (reals, one block of [`P_LEN`] per simulation, offsets `P_*`): gravity, times,
+//!   joint springs, friction, gains, trapezoid/quintic constants, yield strengths, initial
+//!   coordinates, segment start times, steps and end times.
+//! * `tables` (reals, shared by every simulation of the same arm and model): per link a head of
+//!   [`L_HEAD`] scalars (`L_*`), then `n_points` mass-point records `[x, dm, w_row(dim),
+//!   S(dim*dim) if foreshortening]`, the tip record in the same format, the tip-slope row (dim),
+//!   the stiffness matrix (dim*dim, row-major) and the curvature rows (n_curv * dim).
+//!
+//! The WGSL side reads the same offsets: [`wgsl_prelude`] writes them as WGSL `const`s that
+//! are prepended to `shaders/arm_rk4.wgsl`, so there is one source of truth.
+//!
+//! # Step schedule
+//!
+//! The CPU path steps RK4 between the stops of [`Scenario::stops`] (kinks, samples, `t_f`,
+//! `t_end`), `ceil(len / dt)` equal steps per interval. We reproduce that grid and merge runs
+//! of equal intervals into segments `(t0, h, n, t1)`; a segment never spans a kink of the
+//! reference, so each joint's trajectory piece (rest, accelerate, cruise, decelerate, hold) is
+//! constant in it and is packed as a code: the kernel never compares times against kinks, which
+//! f32 could not do reliably. A sentinel segment (no steps) after the last gives the piece for
+//! the final observation at `t_end`.
+
+use crate::arm::chain::{LinkModel, MassPointView};
+use crate::arm::Chain;
+use crate::simulate::{parse_model, Actuation, Integrator, Scenario, SimError};
+use std::sync::Arc;
+
+/// Joints (and links) a packed chain may have.
+pub const MAX_JOINTS: usize = 4;
+/// Coordinates a packed chain may have: the paper arm FF with 4 elements per link is 18.
+pub const MAX_DOF: usize = 18;
+/// Step-schedule segments, including the sentinel.
+pub const MAX_SEGMENTS: usize = 40;
+/// Length of the RK4 state: `[x, xd]`.
+pub const MAX_STATE: usize = 2 * MAX_DOF;
+/// Invocations per workgroup of the kernel (the default of its `override`).
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Invocations per workgroup on lavapipe: its SIMD width, so that a CPU thread takes 8 jobs.
+pub const WORKGROUP_SIZE_CPU: u32 = 8;
+
+pub const MODE_OPEN_LOOP: u32 = 0;
+pub const MODE_PD: u32 = 1;
+pub const MODE_PRESCRIBED: u32 = 2;
+
+pub const PROFILE_TRAPEZOID: u32 = 0;
+pub const PROFILE_QUINTIC: u32 = 1;
+
+/// Trajectory pieces, 3 bits per joint in [`JobHeader::seg_piece`].
+pub const PIECE_REST: u32 = 0;
+pub const PIECE_ACCEL: u32 = 1;
+pub const PIECE_CRUISE: u32 = 2;
+pub const PIECE_DECEL: u32 = 3;
+pub const PIECE_HOLD: u32 = 4;
+/// The quintic polynomial (quintic profile only).
+pub const PIECE_POLY: u32 = 5;
+pub const PIECE_BITS: u32 = 3;
+
+/// Outcome codes of [`crate::backend::twin::SimState::status`] (and the kernel's).
+pub const OUT_RUNNING: u32 = 0;
+pub const OUT_COMPLETED: u32 = 1;
+/// a non-finite stage or step state: `fail_index` is the component
+pub const OUT_NON_FINITE: u32 = 2;
+/// a non-positive Cholesky pivot in a stage: `fail_index` is the pivot
+pub const OUT_PIVOT: u32 = 3;
+/// a non-positive pivot while observing the state after a step (the CPU's observer)
+pub const OUT_PIVOT_OBSERVER: u32 = 4;
+/// runaway joint `fail_index`: `fail_value` rad off its reference
+pub const OUT_RUNAWAY_JOINT: u32 = 5;
+/// runaway link `fail_index`: deflects `fail_value` m, more than its length
+pub const OUT_RUNAWAY_DEFL: u32 = 6;
+pub const OUT_TOO_MANY_STEPS: u32 = 7;
+
+/// Runaway bound on a joint error, rad (mirrors `simulate.rs`).
+pub const RUNAWAY_JOINT_ERROR: f64 = 50.0;
+
+// Per-simulation reals (`params`).
+pub const P_G: usize = 0;
+/// end of the move window for the metrics, `min(t_f, t_end)`
+pub const P_T_F: usize = 1;
+pub const P_T_END: usize = 2;
+pub const P_SETTLE_BAND: usize = 3;
+/// the trajectory's own `t_f` (the quintic's time scale)
+pub const P_TRAJ_T_F: usize = 4;
+pub const P_KF: usize = 8;
+pub const P_FRICTION: usize = P_KF + MAX_JOINTS;
+pub const P_KP: usize = P_FRICTION + MAX_JOINTS;
+pub const P_KD: usize = P_KP + MAX_JOINTS;
+pub const P_Q_START: usize = P_KD + MAX_JOINTS;
+pub const P_Q_END: usize = P_Q_START + MAX_JOINTS;
+/// signed cruise velocity `direction * vm`
+pub const P_VM: usize = P_Q_END + MAX_JOINTS;
+/// signed acceleration `direction * vm / t_acc`
+pub const P_ACCEL: usize = P_VM + MAX_JOINTS;
+pub const P_T_ACC: usize = P_ACCEL + MAX_JOINTS;
+/// per-joint end of motion
+pub const P_TF_J: usize = P_T_ACC + MAX_JOINTS;
+/// the paper error's denominator per joint: `|q_end|`, or `|dq|` where `q_end = 0`
+pub const P_PAPER_REF: usize = P_TF_J + MAX_JOINTS;
+/// link lengths (runaway bound on the tip deflection)
+pub const P_LENGTH: usize = P_PAPER_REF + MAX_JOINTS;
+pub const P_X0: usize = P_LENGTH + MAX_JOINTS;
+pub const P_SEG_T0: usize = P_X0 + MAX_DOF;
+pub const P_SEG_H: usize = P_SEG_T0 + MAX_SEGMENTS;
+pub const P_SEG_T1: usize = P_SEG_H + MAX_SEGMENTS;
+pub const P_LEN: usize = P_SEG_T1 + MAX_SEGMENTS;
+
+// Per-link table head.
+pub const L_LENGTH: usize = 0;
+pub const L_TIP_MASS: usize = 1;
+pub const L_TIP_INERTIA: usize = 2;
+pub const L_HUB_INERTIA: usize = 3;
+/// Rayleigh factor `beta` (`C = beta K`)
+pub const L_DAMPING_BETA: usize = 4;
+/// `E c`: bending stress per unit curvature, Pa m
+pub const L_STRESS_SCALE: usize = 5;
+pub const L_HEAD: usize = 8;
+
+// Persisted per-simulation state (reals), kept on the device between time chunks.
+/// RK4 state `y`
+pub const S_Y: usize = 0;
+/// Kahan compensation of `y`
+pub const S_YC: usize = S_Y + MAX_STATE;
+/// `f(t, y)` at the current state (the next step's first stage)
+pub const S_K1: usize = S_YC + MAX_STATE;
+pub const S_ERR_MAX: usize = S_K1 + MAX_STATE;
+pub const S_PAPER_ERR: usize = S_ERR_MAX + MAX_JOINTS;
+pub const S_DEFL_MAX: usize = S_PAPER_ERR + MAX_JOINTS;
+pub const S_TAU_PEAK: usize = S_DEFL_MAX + MAX_JOINTS;
+pub const S_TAU_SQ: usize = S_TAU_PEAK + MAX_JOINTS;
+pub const S_TAU_SQ_C: usize = S_TAU_SQ + MAX_JOINTS;
+pub const S_STRESS_MAX: usize = S_TAU_SQ_C + MAX_JOINTS;
+pub const S_PREV_TAU: usize = S_STRESS_MAX + MAX_JOINTS;
+pub const S_PREV_QD: usize = S_PREV_TAU + MAX_JOINTS;
+pub const S_TIP_ERR_MAX: usize = S_PREV_QD + MAX_JOINTS;
+pub const S_TIP_ERR_TF: usize = S_TIP_ERR_MAX + 1;
+pub const S_RESIDUAL: usize = S_TIP_ERR_TF + 1;
+pub const S_LAST_OUT: usize = S_RESIDUAL + 1;
+pub const S_ENERGY: usize = S_LAST_OUT + 1;
+pub const S_ENERGY_C: usize = S_ENERGY + 1;
+pub const S_PREV_T: usize = S_ENERGY_C + 1;
+pub const S_FAIL_T: usize = S_PREV_T + 1;
+pub const S_FAIL_VALUE: usize = S_FAIL_T + 1;
+/// the RK4 stage sum `k1 + 2 k2 + 2 k3 + k4` so far
+pub const S_ACC: usize = S_FAIL_VALUE + 1;
+/// the next stage's state
+pub const S_YTMP: usize = S_ACC + MAX_STATE;
+pub const S_LEN: usize = S_YTMP + MAX_STATE;
+
+// Persisted per-simulation state (u32).
+pub const I_STATUS: usize = 0;
+pub const I_SEG: usize = 1;
+pub const I_STEP_IN_SEG: usize = 2;
+pub const I_STEPS: usize = 3;
+pub const I_FAIL_INDEX: usize = 4;
+pub const I_OBSERVED: usize = 5;
+pub const I_HAS_LAST_OUT: usize = 6;
+pub const I_HAS_TF: usize = 7;
+pub const I_STARTED: usize = 8;
+/// the RK4 stage to do next (0..4)
+pub const I_SUB: usize = 9;
+/// set by the kernel when lavapipe's loop limiter cut a loop short (see `gpu.rs`)
+pub const I_CANARY: usize = 10;
+pub const I_LEN: usize = 11;
+
+/// Slot of link `i` of the rigid reference chain in the per-link header arrays.
+pub const RIGID_SLOT: usize = MAX_JOINTS;
+
+/// Counts and offsets of one simulation. All `u32`, so the WGSL struct of the same name has
+/// the same layout (checked by `tests/shaders.rs`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct JobHeader {
+    pub ndof: u32,
+    pub n_joints: u32,
+    pub mode: u32,
+    pub profile: u32,
+    pub foreshortening: u32,
+    /// segments including the sentinel
+    pub n_segments: u32,
+    /// the segment whose end is `min(t_f, t_end)`: the observation of its last step is at `t_f`
+    pub tf_segment: u32,
+    pub max_steps: u32,
+    /// all RK4 steps of the schedule
+    pub total_steps: u32,
+    /// offset of this job's `params` block in the params buffer (0 for a lone job)
+    pub params_base: u32,
+    /// offset of this job's tables in the table buffer (added to every `link_base`)
+    pub table_base: u32,
+    pub pad: u32,
+    /// slots `0..4`: the model chain's links; `4..8`: the rigid chain's links
+    pub link_base: [u32; 2 * MAX_JOINTS],
+    pub link_dim: [u32; 2 * MAX_JOINTS],
+    pub link_e_off: [u32; 2 * MAX_JOINTS],
+    pub link_points: [u32; 2 * MAX_JOINTS],
+    pub link_curv: [u32; 2 * MAX_JOINTS],
+    pub seg_steps: [u32; MAX_SEGMENTS],
+    pub seg_piece: [u32; MAX_SEGMENTS],
+}
+
+/// What the CPU keeps of a packed job to turn the kernel's raw output into the CPU path's
+/// `ModelRun` (f64 values the metrics need, and the run's stats).
+#[derive(Debug, Clone)]
+pub struct JobInfo {
+    pub model: String,
+    pub flexible: Vec<bool>,
+    pub q_start: Vec<f64>,
+    pub q_end: Vec<f64>,
+    /// `min(t_f, t_end)`
+    pub t_f: f64,
+    pub t_end: f64,
+    pub yield_strength: Vec<Option<f64>>,
+    pub omega_max: f64,
+    pub dt: f64,
+    pub max_steps: usize,
+    pub prescribed: bool,
+}
+
+/// One simulation ready for the kernel or the twin.
+#[derive(Debug, Clone)]
+pub struct Packed {
+    pub header: JobHeader,
+    /// [`P_LEN`] reals
+    pub params: Vec<f64>,
+    /// model chain and rigid chain tables; shared between jobs of the same arm and model
+    pub tables: Arc<Vec<f64>>,
+    pub info: JobInfo,
+}
+
+impl Packed {
+    pub fn params_f32(&self) -> Vec<f32> {
+        self.params.iter().map(|&v| v as f32).collect()
+    }
+}
+
+/// Why a job cannot go to the GPU; it runs on the CPU path instead.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Unsupported {
+    #[error("{ndof} coordinates exceed the GPU kernel's {MAX_DOF}")]
+    TooManyDof { ndof: usize },
+    #[error("{n} joints exceed the GPU kernel's {MAX_JOINTS}")]
+    TooManyJoints { n: usize },
+    #[error("a table trajectory is not packed for the GPU")]
+    TableTrajectory,
+    #[error("the dopri5 integrator runs on the CPU only")]
+    Dopri5,
+    #[error("the step schedule needs {n} segments, more than the GPU kernel's {MAX_SEGMENTS}")]
+    TooManySegments { n: usize },
+    #[error("a zero horizon (t_end = 0) runs on the CPU")]
+    ZeroHorizon,
+    #[error("{steps} RK4 steps do not fit the GPU step counter")]
+    TooManySteps { steps: usize },
+    /// the CPU path reports the same error (a bad model string, no static equilibrium, ...)
+    #[error("setup: {0}")]
+    Setup(String),
+}
+
+impl From<SimError> for Unsupported {
+    fn from(e: SimError) -> Self {
+        Unsupported::Setup(e.to_string())
+    }
+}
+
+/// What [`pack`] computes once per arm, model and start: the chains' tables, the initial
+/// coordinates and the step. A sweep that varies only the motion reuses it.
+#[derive(Debug, Clone)]
+struct Setup {
+    tables: Arc<Vec<f64>>,
+    link_layout: [[u32; 2 * MAX_JOINTS]; 5],
+    ndof: usize,
+    lengths: Vec<f64>,
+    kf: Vec<f64>,
+    friction: Vec<f64>,
+    yield_strength: Vec<Option<f64>>,
+    x0: Vec<f64>,
+    dt: f64,
+    omega_max: f64,
+}
+
+/// A small cache of [`Setup`]s keyed by everything they depend on, most recent first.
+#[derive(Debug, Default)]
+pub struct PackCache {
+    entries: Vec<(SetupKey, Setup)>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct SetupKey {
+    arm: crate::arm::ArmParams,
+    flexible: Vec<bool>,
+    q_start: Vec<f64>,
+    initial: crate::simulate::Initial,
+    prescribed: bool,
+    integrator: Integrator,
+    sample_dt: f64,
+}
+
+const CACHE_ENTRIES: usize = 8;
+
+/// Pack one (scenario, model) simulation, or say why it stays on the CPU.
+pub fn pack(scenario: &Scenario, model: &str) -> Result<Packed, Unsupported> {
+    pack_cached(scenario, model, &mut PackCache::default())
+}
+
+/// [`pack`] with a cache of the per-arm set-up (chains, static equilibrium, step choice).
+pub fn pack_cached(
+    scenario: &Scenario,
+    model: &str,
+    cache: &mut PackCache,
+) -> Result<Packed, Unsupported> {
+    let n = scenario.arm.links.len();
+    if n > MAX_JOINTS {
+        return Err(Unsupported::TooManyJoints { n });
+    }
+    if matches!(scenario.integrator, Integrator::Dopri5 { .. }) {
+        return Err(Unsupported::Dopri5);
+    }
+    let traj = &scenario.trajectory;
+    let profile = if traj.trapezoid().is_some() {
+        PROFILE_TRAPEZOID
+    } else if traj.kinks() == [0.0, traj.t_f()] && is_quintic(scenario) {
+        PROFILE_QUINTIC
+    } else {
+        return Err(Unsupported::TableTrajectory);
+    };
+    if scenario.t_end <= 0.0 {
+        return Err(Unsupported::ZeroHorizon);
+    }
+    let flexible = parse_model(model, n)?;
+    let key = SetupKey {
+        arm: scenario.arm.clone(),
+        flexible: flexible.clone(),
+        q_start: traj.q_start().to_vec(),
+        initial: scenario.initial,
+        prescribed: matches!(scenario.actuation, Actuation::Prescribed),
+        integrator: scenario.integrator,
+        sample_dt: scenario.sample_dt,
+    };
+    let setup = match cache.entries.iter().position(|(k, _)| *k == key) {
+        Some(i) => {
+            let entry = cache.entries.remove(i);
+            let setup = entry.1.clone();
+            cache.entries.insert(0, entry);
+            setup
+        }
+        None => {
+            let setup = build_setup(scenario, &flexible)?;
+            cache.entries.insert(0, (key, setup.clone()));
+            cache.entries.truncate(CACHE_ENTRIES);
+            setup
+        }
+    };
+    pack_with_setup(scenario, model, flexible, profile, &setup)
+}
+
+/// A trajectory that is not a trapezoid and not a table: the quintic (its kinks are `0, t_f`
+/// and its `eval` matches the quintic formula at an interior time).
+fn is_quintic(scenario: &Scenario) -> bool {
+    let traj = &scenario.trajectory;
+    let n = traj.n_joints();
+    let t_f = traj.t_f();
+    let (mut q, mut qd, mut qdd) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    [0.17, 0.37, 0.61, 0.83].iter().all(|&frac| {
+        let t = frac * t_f;
+        traj.eval(t, &mut q, &mut qd, &mut qdd);
+        let s = t / t_f;
+        let shape = s * s * s * (10.0 + s * (-15.0 + 6.0 * s));
+        let shape_d = s * s * (30.0 + s * (-60.0 + 30.0 * s)) / t_f;
+        (0..n).all(|j| {
+            let dq = traj.q_end()[j] - traj.q_start()[j];
+            let want = traj.q_start()[j] + dq * shape;
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+            close(q[j], want) && close(qd[j], dq * shape_d)
+        })
+    })
+}
+
+fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsupported> {
+    let chain = Chain::new(&scenario.arm, flexible);
+    if chain.ndof > MAX_DOF {
+        return Err(Unsupported::TooManyDof { ndof: chain.ndof });
+    }
+    let rigid = Chain::new(&scenario.arm, &vec![false; flexible.len()]);
+    let x0 = scenario.initial_coordinates(&chain)?;
+    let (dt, omega_max) = scenario.step_for(&chain, &x0);
+    let mut tables = Vec::new();
+    let mut layout = [[0u32; 2 * MAX_JOINTS]; 5];
+    for (slot0, c) in [(0, &chain), (RIGID_SLOT, &rigid)] {
+        for (i, link) in c.links.iter().enumerate() {
+            let slot = slot0 + i;
+            layout[0][slot] = tables.len() as u32;
+            layout[1][slot] = link.dim as u32;
+            layout[2][slot] = link.e_off as u32;
+            layout[3][slot] = link.mass_points().count() as u32;
+            layout[4][slot] = link.curvature_rows().len() as u32;
+            push_link(&mut tables, link, chain.foreshortening);
+        }
+    }
+    Ok(Setup {
+        tables: Arc::new(tables),
+        link_layout: layout,
+        ndof: chain.ndof,
+        lengths: chain.links.iter().map(|l| l.length).collect(),
+        kf: chain.kf.clone(),
+        friction: chain.friction.clone(),
+        yield_strength: chain.links.iter().map(|l| l.yield_strength).collect(),
+        x0,
+        dt,
+        omega_max,
+    })
+}
+
+/// Append one link's table (layout in the module docs).
+fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool) {
+    let mut head = [0.0; L_HEAD];
+    head[L_LENGTH] = link.length;
+    head[L_TIP_MASS] = link.tip_mass;
+    head[L_TIP_INERTIA] = link.tip_inertia;
+    head[L_HUB_INERTIA] = link.hub_inertia;
+    head[L_DAMPING_BETA] = link.damping_beta;
+    head[L_STRESS_SCALE] = link.e_modulus * link.outer_fibre;
+    t.extend_from_slice(&head);
+    let d = link.dim;
+    let with_s = foreshortening && d > 0;
+    let push_point = |t: &mut Vec<f64>, p: MassPointView<'_>| {
+        t.push(p.x);
+        t.push(p.dm);
+        t.extend_from_slice(p.w_row);
+        if with_s {
+            t.extend_from_slice(p.s);
+        }
+    };
+    for p in link.mass_points() {
+        push_point(t, p);
+    }
+    push_point(t, link.tip_point());
+    t.extend_from_slice(link.tip_slope_row());
+    for a in 0..d {
+        for b in 0..d {
+            t.push(link.stiffness[(a, b)]);
+        }
+    }
+    for row in link.curvature_rows() {
+        t.extend_from_slice(row);
+    }
+}
+
+fn pack_with_setup(
+    scenario: &Scenario,
+    model: &str,
+    flexible: Vec<bool>,
+    profile: u32,
+    setup: &Setup,
+) -> Result<Packed, Unsupported> {
+    let traj = &scenario.trajectory;
+    let n = traj.n_joints();
+    let mut p = vec![0.0; P_LEN];
+    let t_f = traj.t_f().min(scenario.t_end);
+    p[P_G] = scenario.arm.g;
+    p[P_T_F] = t_f;
+    p[P_T_END] = scenario.t_end;
+    p[P_SETTLE_BAND] = scenario.settle_band;
+    p[P_TRAJ_T_F] = traj.t_f();
+    let (q0, q1) = (traj.q_start(), traj.q_end());
+    for j in 0..n {
+        p[P_KF + j] = setup.kf[j];
+        p[P_FRICTION + j] = setup.friction[j];
+        p[P_Q_START + j] = q0[j];
+        p[P_Q_END + j] = q1[j];
+        let dq = q1[j] - q0[j];
+        p[P_PAPER_REF + j] = if q1[j] != 0.0 { q1[j].abs() } else { dq.abs() };
+        p[P_LENGTH + j] = setup.lengths[j];
+    }
+    if let Actuation::Pd { kp, kd } = &scenario.actuation {
+        p[P_KP..P_KP + n].copy_from_slice(&kp[..n]);
+        p[P_KD..P_KD + n].copy_from_slice(&kd[..n]);
+    }
+    if let Some(resolved) = traj.trapezoid() {
+        for (j, r) in resolved.iter().enumerate() {
+            let dq = q1[j] - q0[j];
+            let direction = if dq == 0.0 { 0.0 } else { dq.signum() };
+            // Written as in `JointRamp::eval`, so that the f64 twin is bit-for-bit the same.
+            let accel = if dq == 0.0 { 0.0 } else { r.vm / r.t_acc };
+            p[P_VM + j] = direction * r.vm;
+            p[P_ACCEL + j] = direction * accel;
+            p[P_T_ACC + j] = r.t_acc;
+            p[P_TF_J + j] = r.t_f;
+        }
+    }
+    for (k, &x) in setup.x0.iter().enumerate() {
+        p[P_X0 + k] = x;
+    }
+    let segments = schedule(scenario, setup.dt, profile);
+    if segments.len() > MAX_SEGMENTS {
+        return Err(Unsupported::TooManySegments { n: segments.len() });
+    }
+    let total: usize = segments.iter().map(|s| s.n).sum();
+    if total > (u32::MAX / 2) as usize {
+        return Err(Unsupported::TooManySteps { steps: total });
+    }
+    let mut h = JobHeader {
+        ndof: setup.ndof as u32,
+        n_joints: n as u32,
+        mode: match scenario.actuation {
+            Actuation::OpenLoop => MODE_OPEN_LOOP,
+            Actuation::Pd { .. } => MODE_PD,
+            Actuation::Prescribed => MODE_PRESCRIBED,
+        },
+        profile,
+        foreshortening: scenario.arm.foreshortening as u32,
+        n_segments: segments.len() as u32,
+        tf_segment: u32::MAX,
+        max_steps: scenario.max_steps.min(u32::MAX as usize) as u32,
+        total_steps: total as u32,
+        params_base: 0,
+        table_base: 0,
+        pad: 0,
+        link_base: setup.link_layout[0],
+        link_dim: setup.link_layout[1],
+        link_e_off: setup.link_layout[2],
+        link_points: setup.link_layout[3],
+        link_curv: setup.link_layout[4],
+        seg_steps: [0; MAX_SEGMENTS],
+        seg_piece: [0; MAX_SEGMENTS],
+    };
+    let tol = 1e-9 * (1.0 + t_f);
+    for (k, s) in segments.iter().enumerate() {
+        p[P_SEG_T0 + k] = s.t0;
+        p[P_SEG_H + k] = s.h;
+        p[P_SEG_T1 + k] = s.t1;
+        h.seg_steps[k] = s.n as u32;
+        h.seg_piece[k] = s.piece;
+        if s.n > 0 && (s.t1 - t_f).abs() <= tol && h.tf_segment == u32::MAX {
+            h.tf_segment = k as u32;
+        }
+    }
+    Ok(Packed {
+        header: h,
+        params: p,
+        tables: setup.tables.clone(),
+        info: JobInfo {
+            model: model.to_string(),
+            flexible,
+            q_start: q0.to_vec(),
+            q_end: q1.to_vec(),
+            t_f,
+            t_end: scenario.t_end,
+            yield_strength: setup.yield_strength.clone(),
+            omega_max: setup.omega_max,
+            dt: setup.dt,
+            max_steps: scenario.max_steps,
+            prescribed: matches!(scenario.actuation, Actuation::Prescribed),
+        },
+    })
+}
+
+/// One run of equal RK4 steps: `t = t0 + i h` for `i < n`, the last step ending on `t1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub t0: f64,
+    pub h: f64,
+    pub n: usize,
+    pub t1: f64,
+    pub piece: u32,
+}
+
+/// Stops closer than this (relative) are one stop (as in `integrate.rs`).
+const STOP_MERGE_REL: f64 = 1e-12;
+/// Slack in `ceil(len / dt)` (as in `integrate.rs`).
+const RK4_COUNT_REL_TOL: f64 = 1e-9;
+
+/// The CPU path's RK4 grid for this scenario and step, as merged segments plus the sentinel.
+pub fn schedule(scenario: &Scenario, dt: f64, profile: u32) -> Vec<Segment> {
+    let t_end = scenario.t_end;
+    let t_f = scenario.trajectory.t_f().min(t_end);
+    let grid = stop_grid(0.0, t_end, &scenario.stops());
+    let mut out: Vec<Segment> = Vec::new();
+    for w in grid.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let n = ((((b - a) / dt) * (1.0 - RK4_COUNT_REL_TOL)).ceil() as usize).max(1);
+        let h = (b - a) / n as f64;
+        let piece = piece_word(scenario, profile, 0.5 * (a + b));
+        if let Some(last) = out.last_mut() {
+            let h_last = (last.t1 - last.t0) / last.n as f64;
+            // Merge equal intervals of one piece; never across the t_f observation.
+            let tf_between = (last.t1 - t_f).abs() <= 1e-9 * (1.0 + t_f);
+            if last.piece == piece && (h_last - h).abs() <= 1e-12 * h && !tf_between {
+                last.n += n;
+                last.t1 = b;
+                last.h = (last.t1 - last.t0) / last.n as f64;
+                continue;
+            }
+        }
+        out.push(Segment {
+            t0: a,
+            h,
+            n,
+            t1: b,
+            piece,
+        });
+    }
+    // The sentinel: the piece the final observation at t_end sees (the limit from later times).
+    out.push(Segment {
+        t0: t_end,
+        h: 0.0,
+        n: 0,
+        t1: t_end,
+        piece: piece_word(scenario, profile, t_end),
+    });
+    out
+}
+
+/// `[t0, interior stops.., t_end]` exactly as `integrate::stop_grid` builds it.
+fn stop_grid(t0: f64, t_end: f64, stops: &[f64]) -> Vec<f64> {
+    let tol = |t: f64| STOP_MERGE_REL * (1.0 + t.abs());
+    let mut grid = vec![t0];
+    if t_end == t0 {
+        return grid;
+    }
+    grid.extend(
+        stops
+            .iter()
+            .copied()
+            .filter(|&s| s - t0 > tol(t0) && t_end - s > tol(t_end)),
+    );
+    grid[1..].sort_by(f64::total_cmp);
+    let mut kept = 1;
+    for i in 1..grid.len() {
+        if grid[i] - grid[kept - 1] > tol(grid[kept - 1]) {
+            grid[kept] = grid[i];
+            kept += 1;
+        }
+    }
+    grid.truncate(kept);
+    grid.push(t_end);
+    grid
+}
+
+/// The trajectory piece of every joint at time `t` seen from later times (the CPU's
+/// `Side::After`), 3 bits per joint.
+fn piece_word(scenario: &Scenario, profile: u32, t: f64) -> u32 {
+    let traj = &scenario.trajectory;
+    let mut word = 0;
+    for j in 0..traj.n_joints() {
+        let piece = if profile == PROFILE_QUINTIC {
+            if t < 0.0 {
+                PIECE_REST
+            } else if t < traj.t_f() {
+                PIECE_POLY
+            } else {
+                PIECE_HOLD
+            }
+        } else {
+            let r = traj.trapezoid().map(|r| r[j]);
+            let moving = traj.q_end()[j] != traj.q_start()[j];
+            match r {
+                Some(r) if moving => {
+                    if t < 0.0 {
+                        PIECE_REST
+                    } else if t < r.t_acc {
+                        PIECE_ACCEL
+                    } else if t < r.t_f - r.t_acc {
+                        PIECE_CRUISE
+                    } else if t < r.t_f {
+                        PIECE_DECEL
+                    } else {
+                        PIECE_HOLD
+                    }
+                }
+                _ => PIECE_REST,
+            }
+        };
+        word |= piece << (PIECE_BITS * j as u32);
+    }
+    word
+}
+
+/// The layout constants as WGSL `const` declarations, prepended to the kernel source.
+pub fn wgsl_prelude() -> String {
+    let u: &[(&str, u32)] = &[
+        ("MAX_JOINTS", MAX_JOINTS as u32),
+        ("MAX_DOF", MAX_DOF as u32),
+        ("MAX_SEGMENTS", MAX_SEGMENTS as u32),
+        ("MAX_STATE", MAX_STATE as u32),
+        ("MAX_DOF2", (MAX_DOF * MAX_DOF) as u32),
+        ("LINK_SLOTS", (2 * MAX_JOINTS) as u32),
+        ("MODE_OPEN_LOOP", MODE_OPEN_LOOP),
+        ("MODE_PD", MODE_PD),
+        ("MODE_PRESCRIBED", MODE_PRESCRIBED),
+        ("PROFILE_TRAPEZOID", PROFILE_TRAPEZOID),
+        ("PROFILE_QUINTIC", PROFILE_QUINTIC),
+        ("PIECE_REST", PIECE_REST),
+        ("PIECE_ACCEL", PIECE_ACCEL),
+        ("PIECE_CRUISE", PIECE_CRUISE),
+        ("PIECE_DECEL", PIECE_DECEL),
+        ("PIECE_HOLD", PIECE_HOLD),
+        ("PIECE_POLY", PIECE_POLY),
+        ("PIECE_BITS", PIECE_BITS),
+        ("OUT_RUNNING", OUT_RUNNING),
+        ("OUT_COMPLETED", OUT_COMPLETED),
+        ("OUT_NON_FINITE", OUT_NON_FINITE),
+        ("OUT_PIVOT", OUT_PIVOT),
+        ("OUT_PIVOT_OBSERVER", OUT_PIVOT_OBSERVER),
+        ("OUT_RUNAWAY_JOINT", OUT_RUNAWAY_JOINT),
+        ("OUT_RUNAWAY_DEFL", OUT_RUNAWAY_DEFL),
+        ("OUT_TOO_MANY_STEPS", OUT_TOO_MANY_STEPS),
+        ("RIGID_SLOT", RIGID_SLOT as u32),
+        ("P_G", P_G as u32),
+        ("P_T_F", P_T_F as u32),
+        ("P_T_END", P_T_END as u32),
+        ("P_SETTLE_BAND", P_SETTLE_BAND as u32),
+        ("P_TRAJ_T_F", P_TRAJ_T_F as u32),
+        ("P_KF", P_KF as u32),
+        ("P_FRICTION", P_FRICTION as u32),
+        ("P_KP", P_KP as u32),
+        ("P_KD", P_KD as u32),
+        ("P_Q_START", P_Q_START as u32),
+        ("P_Q_END", P_Q_END as u32),
+        ("P_VM", P_VM as u32),
+        ("P_ACCEL", P_ACCEL as u32),
+        ("P_T_ACC", P_T_ACC as u32),
+        ("P_TF_J", P_TF_J as u32),
+        ("P_PAPER_REF", P_PAPER_REF as u32),
+        ("P_LENGTH", P_LENGTH as u32),
+        ("P_X0", P_X0 as u32),
+        ("P_SEG_T0", P_SEG_T0 as u32),
+        ("P_SEG_H", P_SEG_H as u32),
+        ("P_SEG_T1", P_SEG_T1 as u32),
+        ("P_LEN", P_LEN as u32),
+        ("S_Y", S_Y as u32),
+        ("S_YC", S_YC as u32),
+        ("S_K1", S_K1 as u32),
+        ("S_ERR_MAX", S_ERR_MAX as u32),
+        ("S_PAPER_ERR", S_PAPER_ERR as u32),
+        ("S_DEFL_MAX", S_DEFL_MAX as u32),
+        ("S_TAU_PEAK", S_TAU_PEAK as u32),
+        ("S_TAU_SQ", S_TAU_SQ as u32),
+        ("S_TAU_SQ_C", S_TAU_SQ_C as u32),
+        ("S_STRESS_MAX", S_STRESS_MAX as u32),
+        ("S_PREV_TAU", S_PREV_TAU as u32),
+        ("S_PREV_QD", S_PREV_QD as u32),
+        ("S_TIP_ERR_MAX", S_TIP_ERR_MAX as u32),
+        ("S_TIP_ERR_TF", S_TIP_ERR_TF as u32),
+        ("S_RESIDUAL", S_RESIDUAL as u32),
+        ("S_LAST_OUT", S_LAST_OUT as u32),
+        ("S_ENERGY", S_ENERGY as u32),
+        ("S_ENERGY_C", S_ENERGY_C as u32),
+        ("S_PREV_T", S_PREV_T as u32),
+        ("S_FAIL_T", S_FAIL_T as u32),
+        ("S_FAIL_VALUE", S_FAIL_VALUE as u32),
+        ("S_ACC", S_ACC as u32),
+        ("S_YTMP", S_YTMP as u32),
+        ("S_LEN", S_LEN as u32),
+        ("I_STATUS", I_STATUS as u32),
+        ("I_SEG", I_SEG as u32),
+        ("I_STEP_IN_SEG", I_STEP_IN_SEG as u32),
+        ("I_STEPS", I_STEPS as u32),
+        ("I_FAIL_INDEX", I_FAIL_INDEX as u32),
+        ("I_OBSERVED", I_OBSERVED as u32),
+        ("I_HAS_LAST_OUT", I_HAS_LAST_OUT as u32),
+        ("I_HAS_TF", I_HAS_TF as u32),
+        ("I_STARTED", I_STARTED as u32),
+        ("I_SUB", I_SUB as u32),
+        ("I_CANARY", I_CANARY as u32),
+        ("I_LEN", I_LEN as u32),
+        ("L_LENGTH", L_LENGTH as u32),
+        ("L_TIP_MASS", L_TIP_MASS as u32),
+        ("L_TIP_INERTIA", L_TIP_INERTIA as u32),
+        ("L_HUB_INERTIA", L_HUB_INERTIA as u32),
+        ("L_DAMPING_BETA", L_DAMPING_BETA as u32),
+        ("L_STRESS_SCALE", L_STRESS_SCALE as u32),
+        ("L_HEAD", L_HEAD as u32),
+    ];
+    let mut s =
+        String::from("// Generated by src/backend/packed.rs (wgsl_prelude): do not edit.\n");
+    for (name, v) in u {
+        s.push_str(&format!("const {name}: u32 = {v}u;\n"));
+    }
+    s.push_str(&format!(
+        "const RUNAWAY_JOINT_ERROR: f32 = {RUNAWAY_JOINT_ERROR:?};\n"
+    ));
+    // Pipeline-overridable: lavapipe runs a workgroup on one CPU thread, so small batches
+    // there want small workgroups.
+    s.push_str(&format!(
+        "override WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;\n"
+    ));
+    s
+}

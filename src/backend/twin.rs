@@ -1,0 +1,1204 @@
+//! The CPU twin of `shaders/arm_rk4.wgsl`: the kernel's time loop written in Rust, function for
+//! function, reading only the packed job. It knows the packed layout; it knows nothing of wgpu.
+//!
+//! It is generic over the float type: in f64 it must reproduce the trusted CPU path
+//! (`Scenario::simulate`) to rounding, which proves the packing and the algorithm; in f32 it
+//! is what the GPU computes, up to the compiler's contraction of `a * b + c` into FMAs.
+//! Every function below has a WGSL counterpart of the same name; each says so.
+//!
+//! Differences from the CPU path, all below the f64 rounding level: the state update is
+//! summed with Kahan compensation; step times inside a merged run of equal intervals are
+//! `t0 + i h` rather than counted from each sample stop; the trajectory piece of a step is
+//! packed (no one-ulp shift of the last stage's time); tip errors use `sqrt(dx^2 + dy^2)`.
+
+// Loops copy element by element on purpose: they read like their WGSL twins.
+#![allow(clippy::manual_memcpy)]
+
+use super::packed::*;
+use crate::metrics::Metrics;
+use crate::simulate::{ModelRun, Outcome, RunStats};
+
+/// The float type the twin runs in: f64 (checked against the CPU path) or f32 (the GPU's).
+pub trait Real:
+    Copy
+    + PartialOrd
+    + std::fmt::Debug
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+{
+    fn of(v: f64) -> Self;
+    fn to_f64(self) -> f64;
+    /// The shortest decimal that reads back as `self`, as f64 (0.008_f32 gives 0.008).
+    fn to_f64_short(self) -> f64;
+    /// `(sin, cos)`: exact to rounding in f64, the kernel's own polynomial in f32.
+    fn sin_cos(self) -> (Self, Self);
+    fn sqrt(self) -> Self;
+    fn abs(self) -> Self;
+    fn max(self, other: Self) -> Self;
+    fn is_finite(self) -> bool;
+}
+
+macro_rules! impl_real {
+    ($t:ty, $sin_cos:expr) => {
+        impl Real for $t {
+            #[inline]
+            fn of(v: f64) -> Self {
+                v as $t
+            }
+            #[inline]
+            fn to_f64(self) -> f64 {
+                self as f64
+            }
+            fn to_f64_short(self) -> f64 {
+                self.to_string().parse().unwrap_or(self as f64)
+            }
+            #[inline]
+            fn sin_cos(self) -> (Self, Self) {
+                $sin_cos(self)
+            }
+            #[inline]
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
+            }
+            #[inline]
+            fn abs(self) -> Self {
+                <$t>::abs(self)
+            }
+            #[inline]
+            fn max(self, other: Self) -> Self {
+                <$t>::max(self, other)
+            }
+            #[inline]
+            fn is_finite(self) -> bool {
+                <$t>::is_finite(self)
+            }
+        }
+    };
+}
+impl_real!(f32, sin_cos_f32);
+impl_real!(f64, f64::sin_cos);
+
+// GPU twin: shaders/arm_rk4.wgsl fn sin_cos must change together
+/// `(sin v, cos v)` in f32 to a few ulp on any device: Vulkan allows a native `sin`/`cos` an
+/// absolute error of 2^-11, so the kernel brings its own. Cody-Waite reduction by pi/2 (three
+/// parts), Cephes' minimax polynomials on [-pi/4, pi/4].
+pub fn sin_cos_f32(v: f32) -> (f32, f32) {
+    // The kernel's literals, rounded to f32 as WGSL rounds them (via f64).
+    const TWO_OVER_PI: f32 = std::f64::consts::FRAC_2_PI as f32;
+    const PIO2_1: f32 = 1.570_312_5_f64 as f32;
+    const PIO2_2: f32 = 4.837_512_969_970_703e-4_f64 as f32;
+    const PIO2_3: f32 = 7.549_789_954_891_882e-8_f64 as f32;
+    const S1: f32 = -1.666_665_461_1e-1_f64 as f32;
+    const S2: f32 = 8.332_160_873_6e-3_f64 as f32;
+    const S3: f32 = -1.951_529_589_1e-4_f64 as f32;
+    const C1: f32 = 4.166_664_568_298_827e-2_f64 as f32;
+    const C2: f32 = -1.388_731_625_493_765e-3_f64 as f32;
+    const C3: f32 = 2.443_315_711_809_948e-5_f64 as f32;
+    let kq = (v * TWO_OVER_PI).round_ties_even();
+    let mut r = v - kq * PIO2_1;
+    r -= kq * PIO2_2;
+    r -= kq * PIO2_3;
+    let z = r * r;
+    let sr = r + r * z * (S1 + z * (S2 + z * S3));
+    let cr = 1.0 - 0.5 * z + z * z * (C1 + z * (C2 + z * C3));
+    match (kq as i32) & 3 {
+        0 => (sr, cr),
+        1 => (cr, -sr),
+        2 => (-sr, -cr),
+        _ => (-cr, sr),
+    }
+}
+
+/// The persisted state of one simulation, what the kernel keeps in its state buffers between
+/// time chunks (flattened with the `S_*` and `I_*` offsets).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimState<F> {
+    pub r: Vec<F>,
+    pub i: Vec<u32>,
+}
+
+impl<F: Real> Default for SimState<F> {
+    fn default() -> Self {
+        SimState {
+            r: vec![F::of(0.0); S_LEN],
+            i: vec![0; I_LEN],
+        }
+    }
+}
+
+/// The packed job as the twin reads it: header, params and tables in `F`.
+pub struct Job<'a, F> {
+    pub h: &'a JobHeader,
+    pub p: &'a [F],
+    pub t: &'a [F],
+}
+
+impl<F: Real> Job<'_, F> {
+    #[inline]
+    fn par(&self, k: usize) -> F {
+        self.p[self.h.params_base as usize + k]
+    }
+    #[inline]
+    fn tab(&self, k: usize) -> F {
+        self.t[k]
+    }
+    #[inline]
+    fn link_base(&self, slot: usize) -> usize {
+        (self.h.table_base + self.h.link_base[slot]) as usize
+    }
+}
+
+/// Per-invocation scratch: the kernel's `var<private>` arrays.
+struct Scratch<F> {
+    m: [F; MAX_DOF * MAX_DOF],
+    bias: [F; MAX_DOF],
+    forces: [F; MAX_DOF],
+    x: [F; MAX_DOF],
+    xd: [F; MAX_DOF],
+    xdd: [F; MAX_DOF],
+    jx: [F; MAX_DOF],
+    jy: [F; MAX_DOF],
+    jox: [F; MAX_DOF],
+    joy: [F; MAX_DOF],
+    a_phi: [F; MAX_DOF],
+    se: [F; MAX_DOF],
+    q_ref: [F; MAX_JOINTS],
+    qd_ref: [F; MAX_JOINTS],
+    qdd_ref: [F; MAX_JOINTS],
+    tau: [F; MAX_JOINTS],
+    defl: [F; MAX_JOINTS],
+    stress: [F; MAX_JOINTS],
+    tip: [F; 2],
+    tip_ref: [F; 2],
+    y: [F; MAX_STATE],
+    yc: [F; MAX_STATE],
+    k1: [F; MAX_STATE],
+    k: [F; MAX_STATE],
+    acc: [F; MAX_STATE],
+    ytmp: [F; MAX_STATE],
+}
+
+impl<F: Real> Scratch<F> {
+    fn new() -> Self {
+        let z = F::of(0.0);
+        Scratch {
+            m: [z; MAX_DOF * MAX_DOF],
+            bias: [z; MAX_DOF],
+            forces: [z; MAX_DOF],
+            x: [z; MAX_DOF],
+            xd: [z; MAX_DOF],
+            xdd: [z; MAX_DOF],
+            jx: [z; MAX_DOF],
+            jy: [z; MAX_DOF],
+            jox: [z; MAX_DOF],
+            joy: [z; MAX_DOF],
+            a_phi: [z; MAX_DOF],
+            se: [z; MAX_DOF],
+            q_ref: [z; MAX_JOINTS],
+            qd_ref: [z; MAX_JOINTS],
+            qdd_ref: [z; MAX_JOINTS],
+            tau: [z; MAX_JOINTS],
+            defl: [z; MAX_JOINTS],
+            stress: [z; MAX_JOINTS],
+            tip: [z; 2],
+            tip_ref: [z; 2],
+            y: [z; MAX_STATE],
+            yc: [z; MAX_STATE],
+            k1: [z; MAX_STATE],
+            k: [z; MAX_STATE],
+            acc: [z; MAX_STATE],
+            ytmp: [z; MAX_STATE],
+        }
+    }
+}
+
+/// Which chain an equation-of-motion function works on.
+#[derive(Clone, Copy, PartialEq)]
+enum Which {
+    Model,
+    Rigid,
+}
+
+/// Length of the RK4 state: `[x, xd]`, or `[e, ed]` in prescribed mode.
+fn state_len(h: &JobHeader) -> usize {
+    if h.mode == MODE_PRESCRIBED {
+        2 * (h.ndof - h.n_joints) as usize
+    } else {
+        2 * h.ndof as usize
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn traj_eval must change together
+/// Reference `q_ref, qd_ref, qdd_ref` at `t` on the pieces `piece` (3 bits per joint), as
+/// `Trajectory::eval` computes them.
+fn traj_eval<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) {
+    let nq = job.h.n_joints as usize;
+    let half = F::of(0.5);
+    for j in 0..nq {
+        let code = (piece >> (PIECE_BITS * j as u32)) & 7;
+        let q0 = job.par(P_Q_START + j);
+        let q1 = job.par(P_Q_END + j);
+        let a = job.par(P_ACCEL + j);
+        let vm = job.par(P_VM + j);
+        let (q, qd, qdd) = if code == PIECE_ACCEL {
+            (q0 + half * a * t * t, a * t, a)
+        } else if code == PIECE_CRUISE {
+            (q0 + vm * (t - half * job.par(P_T_ACC + j)), vm, F::of(0.0))
+        } else if code == PIECE_DECEL {
+            let remaining = job.par(P_TF_J + j) - t;
+            (q1 - half * a * remaining * remaining, a * remaining, -a)
+        } else if code == PIECE_HOLD {
+            (q1, F::of(0.0), F::of(0.0))
+        } else if code == PIECE_POLY {
+            let tf = job.par(P_TRAJ_T_F);
+            let mut u = t / tf;
+            if u < F::of(0.0) {
+                u = F::of(0.0);
+            }
+            if u > F::of(1.0) {
+                u = F::of(1.0);
+            }
+            let shape = u * u * u * (F::of(10.0) + u * (F::of(-15.0) + F::of(6.0) * u));
+            let shape_d = u * u * (F::of(30.0) + u * (F::of(-60.0) + F::of(30.0) * u)) / tf;
+            let shape_dd = u * (F::of(60.0) + u * (F::of(-180.0) + F::of(120.0) * u)) / (tf * tf);
+            let dq = q1 - q0;
+            let q = if u >= F::of(1.0) { q1 } else { q0 + dq * shape };
+            (q, dq * shape_d, dq * shape_dd)
+        } else {
+            (q0, F::of(0.0), F::of(0.0))
+        };
+        s.q_ref[j] = q;
+        s.qd_ref[j] = qd;
+        s.qdd_ref[j] = qdd;
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn point_kinematics must change together
+/// Jacobian rows of the mass point at table offset `pt` into `jx`, `jy` and its
+/// velocity-product acceleration, returned (`chain.rs` fn `point_kinematics`).
+#[allow(clippy::too_many_arguments)]
+fn point_kinematics<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    ndof: usize,
+    pt: usize,
+    dim: usize,
+    e_off: usize,
+    fs: bool,
+    c: F,
+    sn: F,
+    phid: F,
+    acox: F,
+    acoy: F,
+) -> (F, F) {
+    let z = F::of(0.0);
+    let w_row = pt + 2;
+    let s_mat = w_row + dim;
+    // local_position: w = N e, u = -1/2 e'Se (leaves S e in se)
+    let mut w = z;
+    for a in 0..dim {
+        w += job.tab(w_row + a) * coord(s, which, e_off + a);
+    }
+    let mut u = z;
+    if fs {
+        for a in 0..dim {
+            let mut r = z;
+            for b in 0..dim {
+                r += job.tab(s_mat + a * dim + b) * coord(s, which, e_off + b);
+            }
+            s.se[a] = r;
+            u -= F::of(0.5) * coord(s, which, e_off + a) * r;
+        }
+    }
+    let (px, py) = (job.tab(pt) + u, w);
+    let (mut pdx, mut pddx) = (z, z);
+    let mut pdy = z;
+    for a in 0..dim {
+        pdy += job.tab(w_row + a) * vel(s, which, e_off + a);
+    }
+    if fs {
+        for a in 0..dim {
+            pdx -= s.se[a] * vel(s, which, e_off + a);
+            let mut r = z;
+            for b in 0..dim {
+                r += job.tab(s_mat + a * dim + b) * vel(s, which, e_off + b);
+            }
+            pddx -= vel(s, which, e_off + a) * r;
+        }
+    }
+    let (rpx, rpy) = (c * px - sn * py, sn * px + c * py);
+    let (rpdx, rpdy) = (c * pdx - sn * pdy, sn * pdx + c * pdy);
+    for k in 0..ndof {
+        s.jx[k] = s.jox[k] - rpy * s.a_phi[k];
+        s.jy[k] = s.joy[k] + rpx * s.a_phi[k];
+    }
+    for a in 0..dim {
+        let dpx = if fs { -s.se[a] } else { z };
+        let dpy = job.tab(w_row + a);
+        s.jx[e_off + a] += c * dpx - sn * dpy;
+        s.jy[e_off + a] += sn * dpx + c * dpy;
+    }
+    let two = F::of(2.0);
+    let ax = acox - phid * phid * rpx - two * phid * rpdy + c * pddx;
+    let ay = acoy - phid * phid * rpy + two * phid * rpdx + sn * pddx;
+    (ax, ay)
+}
+
+/// Coordinate `k` of the chain being assembled (the model's `x`, or the rigid `q_ref`).
+#[inline]
+fn coord<F: Real>(s: &Scratch<F>, which: Which, k: usize) -> F {
+    match which {
+        Which::Model => s.x[k],
+        Which::Rigid => s.q_ref[k],
+    }
+}
+
+#[inline]
+fn vel<F: Real>(s: &Scratch<F>, which: Which, k: usize) -> F {
+    match which {
+        Which::Model => s.xd[k],
+        Which::Rigid => s.qd_ref[k],
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn accumulate must change together
+/// `M += dm J^T J`, `bias += dm J^T f` on the active columns `0..=i` and `nq..e_end`
+/// (ascending, so the upper triangle is `(a, b)` with `a <= b`).
+#[allow(clippy::too_many_arguments)]
+fn accumulate<F: Real>(
+    s: &mut Scratch<F>,
+    ndof: usize,
+    i: usize,
+    nq: usize,
+    e_end: usize,
+    dm: F,
+    fx: F,
+    fy: F,
+) {
+    let z = F::of(0.0);
+    for ia in 0..(i + 1 + e_end - nq) {
+        let a = active_column(ia, i, nq);
+        let (xa, ya) = (dm * s.jx[a], dm * s.jy[a]);
+        s.bias[a] += xa * fx + ya * fy;
+        if xa == z && ya == z {
+            continue;
+        }
+        for ib in ia..(i + 1 + e_end - nq) {
+            let b = active_column(ib, i, nq);
+            s.m[a + b * ndof] += xa * s.jx[b] + ya * s.jy[b];
+        }
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn active_column must change together
+/// The `ia`-th active column of link `i`: joints `0..=i`, then elastic `nq..`.
+#[inline]
+fn active_column(ia: usize, i: usize, nq: usize) -> usize {
+    if ia <= i {
+        ia
+    } else {
+        nq + (ia - i - 1)
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn add_rotary must change together
+fn add_rotary<F: Real>(
+    s: &mut Scratch<F>,
+    ndof: usize,
+    i: usize,
+    nq: usize,
+    e_end: usize,
+    inertia: F,
+) {
+    for ia in 0..(i + 1 + e_end - nq) {
+        let a = active_column(ia, i, nq);
+        let va = inertia * s.a_phi[a];
+        if va == F::of(0.0) {
+            continue;
+        }
+        for ib in ia..(i + 1 + e_end - nq) {
+            let b = active_column(ib, i, nq);
+            s.m[a + b * ndof] += va * s.a_phi[b];
+        }
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn mass_and_bias must change together
+/// `M(x)` (column-major, `ndof` stride, both triangles) and the bias
+/// `sum dm J^T (Jdot xd + [0, g])` of the model chain at `(x, xd)` or of the rigid chain at
+/// `(q_ref, qd_ref)` (`chain.rs` fn `mass_and_bias`).
+fn mass_and_bias<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) {
+    let h = job.h;
+    let nq = h.n_joints as usize;
+    let (slot0, ndof) = match which {
+        Which::Model => (0, h.ndof as usize),
+        Which::Rigid => (RIGID_SLOT, nq),
+    };
+    let z = F::of(0.0);
+    for k in 0..ndof * ndof {
+        s.m[k] = z;
+    }
+    for k in 0..ndof {
+        s.bias[k] = z;
+        s.jox[k] = z;
+        s.joy[k] = z;
+        s.a_phi[k] = z;
+    }
+    let (mut acox, mut acoy) = (z, z);
+    let (mut phi, mut phid) = (z, z);
+    let g = job.par(P_G);
+    for i in 0..nq {
+        phi += coord(s, which, i);
+        phid += vel(s, which, i);
+        s.a_phi[i] = F::of(1.0);
+        let base = job.link_base(slot0 + i);
+        let dim = h.link_dim[slot0 + i] as usize;
+        let e_off = h.link_e_off[slot0 + i] as usize;
+        let n_points = h.link_points[slot0 + i] as usize;
+        // Elastic coordinates are contiguous from nq, and a rigid link's e_off is where the
+        // elastic coordinates of the links before it end.
+        let e_end = e_off + dim;
+        let fs = h.foreshortening != 0 && dim > 0;
+        let rec = 2 + dim + if fs { dim * dim } else { 0 };
+        let (sn, c) = phi.sin_cos();
+        let hub = job.tab(base + L_HUB_INERTIA);
+        if hub > z {
+            add_rotary(s, ndof, i, nq, e_end, hub);
+        }
+        for p in 0..n_points {
+            let pt = base + L_HEAD + p * rec;
+            let (ax, ay) = point_kinematics(
+                job, s, which, ndof, pt, dim, e_off, fs, c, sn, phid, acox, acoy,
+            );
+            accumulate(s, ndof, i, nq, e_end, job.tab(pt + 1), ax, ay + g);
+        }
+        let tip = base + L_HEAD + n_points * rec;
+        let (ax, ay) = point_kinematics(
+            job, s, which, ndof, tip, dim, e_off, fs, c, sn, phid, acox, acoy,
+        );
+        let tip_mass = job.tab(base + L_TIP_MASS);
+        if tip_mass > z {
+            accumulate(s, ndof, i, nq, e_end, tip_mass, ax, ay + g);
+        }
+        acox = ax;
+        acoy = ay;
+        for ia in 0..(i + 1 + e_end - nq) {
+            let k = active_column(ia, i, nq);
+            s.jox[k] = s.jx[k];
+            s.joy[k] = s.jy[k];
+        }
+        if dim > 0 {
+            let row = tip + rec;
+            let (mut slope, mut sloped) = (z, z);
+            for k in 0..dim {
+                let r = job.tab(row + k);
+                slope += r * coord(s, which, e_off + k);
+                sloped += r * vel(s, which, e_off + k);
+                s.a_phi[e_off + k] = r;
+            }
+            phi += slope;
+            phid += sloped;
+        }
+        let tip_inertia = job.tab(base + L_TIP_INERTIA);
+        if tip_inertia > z {
+            add_rotary(s, ndof, i, nq, e_end, tip_inertia);
+        }
+    }
+    for b in 0..ndof {
+        for a in (b + 1)..ndof {
+            s.m[a + b * ndof] = s.m[b + a * ndof];
+        }
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn applied_forces must change together
+/// `forces = B tau - k_f q - b qd - K e - C ed` with `tau` from `s.tau`, or zero when
+/// `zero_tau` (prescribed mode) (`chain.rs` fn `applied_forces`).
+fn applied_forces<F: Real>(job: &Job<F>, s: &mut Scratch<F>, zero_tau: bool) {
+    let h = job.h;
+    let nq = h.n_joints as usize;
+    for j in 0..nq {
+        let tau = if zero_tau { F::of(0.0) } else { s.tau[j] };
+        s.forces[j] = tau - job.par(P_KF + j) * s.x[j] - job.par(P_FRICTION + j) * s.xd[j];
+    }
+    for l in 0..nq {
+        let dim = h.link_dim[l] as usize;
+        if dim == 0 {
+            continue;
+        }
+        let o = h.link_e_off[l] as usize;
+        let base = job.link_base(l);
+        let fs = h.foreshortening != 0;
+        let rec = 2 + dim + if fs { dim * dim } else { 0 };
+        let n_points = h.link_points[l] as usize;
+        let stiff = base + L_HEAD + (n_points + 1) * rec + dim;
+        let beta = job.tab(base + L_DAMPING_BETA);
+        for a in 0..dim {
+            let mut f = F::of(0.0);
+            for b in 0..dim {
+                let k = job.tab(stiff + a * dim + b);
+                f += k * (s.x[o + b] + beta * s.xd[o + b]);
+            }
+            s.forces[o + a] = -f;
+        }
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn inverse_dynamics must change together
+/// `tau = M_r(q_ref) qdd_ref + bias_r + k_f q_ref + b qd_ref` of the rigid chain.
+fn inverse_dynamics<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
+    mass_and_bias(job, s, Which::Rigid);
+    let n = job.h.n_joints as usize;
+    for a in 0..n {
+        let mut t =
+            s.bias[a] + job.par(P_KF + a) * s.q_ref[a] + job.par(P_FRICTION + a) * s.qd_ref[a];
+        for b in 0..n {
+            t += s.m[a + b * n] * s.qdd_ref[b];
+        }
+        s.tau[a] = t;
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn cholesky_solve must change together
+/// In-place Cholesky of the block `off..off + n` of `M` (stride `ndof`) and solve of
+/// `xdd[off..off + n]`; `Err(pivot)` when not positive definite (`simulate.rs` fn
+/// `cholesky_solve`).
+fn cholesky_solve<F: Real>(
+    s: &mut Scratch<F>,
+    ndof: usize,
+    off: usize,
+    n: usize,
+) -> Result<(), u32> {
+    let at = |i: usize, j: usize| (off + i) + (off + j) * ndof;
+    for j in 0..n {
+        let mut d = s.m[at(j, j)];
+        for k in 0..j {
+            d -= s.m[at(j, k)] * s.m[at(j, k)];
+        }
+        if d <= F::of(0.0) || !d.is_finite() {
+            return Err(j as u32);
+        }
+        let d = d.sqrt();
+        s.m[at(j, j)] = d;
+        for i in (j + 1)..n {
+            let mut v = s.m[at(i, j)];
+            for k in 0..j {
+                v -= s.m[at(i, k)] * s.m[at(j, k)];
+            }
+            s.m[at(i, j)] = v / d;
+        }
+    }
+    for i in 0..n {
+        let mut v = s.xdd[off + i];
+        for k in 0..i {
+            v -= s.m[at(i, k)] * s.xdd[off + k];
+        }
+        s.xdd[off + i] = v / s.m[at(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut v = s.xdd[off + i];
+        for k in (i + 1)..n {
+            v -= s.m[at(k, i)] * s.xdd[off + k];
+        }
+        s.xdd[off + i] = v / s.m[at(i, i)];
+    }
+    Ok(())
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn evaluate must change together
+/// Coordinates, accelerations and joint torques at `(t, y)` on the pieces `piece`, with `y`
+/// the stage state in `s.ytmp` (`simulate.rs` fn `ArmOde::evaluate`). Err(pivot).
+fn evaluate<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) -> Result<(), u32> {
+    let h = job.h;
+    let (n, nq) = (h.ndof as usize, h.n_joints as usize);
+    traj_eval(job, s, t, piece);
+    inverse_dynamics(job, s);
+    let prescribed = h.mode == MODE_PRESCRIBED;
+    if prescribed {
+        let ne = n - nq;
+        for j in 0..nq {
+            s.x[j] = s.q_ref[j];
+            s.xd[j] = s.qd_ref[j];
+        }
+        for a in 0..ne {
+            s.x[nq + a] = s.ytmp[a];
+            s.xd[nq + a] = s.ytmp[ne + a];
+        }
+    } else {
+        for a in 0..n {
+            s.x[a] = s.ytmp[a];
+            s.xd[a] = s.ytmp[n + a];
+        }
+        if h.mode == MODE_PD {
+            for j in 0..nq {
+                s.tau[j] += job.par(P_KP + j) * (s.q_ref[j] - s.x[j])
+                    + job.par(P_KD + j) * (s.qd_ref[j] - s.xd[j]);
+            }
+        }
+    }
+    mass_and_bias(job, s, Which::Model);
+    applied_forces(job, s, prescribed);
+    for a in 0..n {
+        s.forces[a] -= s.bias[a];
+    }
+    if prescribed {
+        let ne = n - nq;
+        for a in 0..ne {
+            let mut r = s.forces[nq + a];
+            for j in 0..nq {
+                r -= s.m[(nq + a) + j * n] * s.qdd_ref[j];
+            }
+            s.xdd[nq + a] = r;
+        }
+        cholesky_solve(s, n, nq, ne)?;
+        for j in 0..nq {
+            s.xdd[j] = s.qdd_ref[j];
+        }
+        for j in 0..nq {
+            let mut tq = -s.forces[j];
+            for b in 0..n {
+                tq += s.m[j + b * n] * s.xdd[b];
+            }
+            s.tau[j] = tq;
+        }
+    } else {
+        for a in 0..n {
+            s.xdd[a] = s.forces[a];
+        }
+        cholesky_solve(s, n, 0, n)?;
+    }
+    Ok(())
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn rhs must change together
+/// `k = f(t, ytmp)`: velocities, then accelerations (of the elastic coordinates only in
+/// prescribed mode).
+fn rhs<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) -> Result<(), u32> {
+    evaluate(job, s, t, piece)?;
+    let h = job.h;
+    let (n, nq) = (h.ndof as usize, h.n_joints as usize);
+    let (half, first) = if h.mode == MODE_PRESCRIBED {
+        (n - nq, nq)
+    } else {
+        (n, 0)
+    };
+    for a in 0..half {
+        s.k[a] = s.ytmp[half + a];
+        s.k[half + a] = s.xdd[first + a];
+    }
+    Ok(())
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn tip_and_deflections must change together
+/// Tip of the last link (model chain at `x`, or rigid chain at `q_ref`) and, for the model,
+/// each link's elastic tip deflection (`chain.rs` fn `tip_and_deflections`).
+fn tip_and_deflections<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) -> [F; 2] {
+    let h = job.h;
+    let nq = h.n_joints as usize;
+    let slot0 = if which == Which::Model { 0 } else { RIGID_SLOT };
+    let z = F::of(0.0);
+    let (mut ox, mut oy, mut phi) = (z, z, z);
+    for i in 0..nq {
+        phi += coord(s, which, i);
+        let base = job.link_base(slot0 + i);
+        let dim = h.link_dim[slot0 + i] as usize;
+        let e_off = h.link_e_off[slot0 + i] as usize;
+        let n_points = h.link_points[slot0 + i] as usize;
+        let fs = h.foreshortening != 0 && dim > 0;
+        let rec = 2 + dim + if fs { dim * dim } else { 0 };
+        let tip = base + L_HEAD + n_points * rec;
+        let mut w = z;
+        for a in 0..dim {
+            w += job.tab(tip + 2 + a) * coord(s, which, e_off + a);
+        }
+        let mut u = z;
+        if fs {
+            let mut acc = z;
+            for a in 0..dim {
+                let mut r = z;
+                for b in 0..dim {
+                    r += job.tab(tip + 2 + dim + a * dim + b) * coord(s, which, e_off + b);
+                }
+                acc += coord(s, which, e_off + a) * r;
+            }
+            u = F::of(-0.5) * acc;
+        }
+        let (px, py) = (job.tab(base + L_LENGTH) + u, w);
+        let (sn, c) = phi.sin_cos();
+        ox += c * px - sn * py;
+        oy += sn * px + c * py;
+        let mut slope = z;
+        for a in 0..dim {
+            slope += job.tab(tip + rec + a) * coord(s, which, e_off + a);
+        }
+        phi += slope;
+        if which == Which::Model {
+            s.defl[i] = w;
+        }
+    }
+    [ox, oy]
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn stresses must change together
+/// Largest bending stress `E c |w''|` of each link at `x` (`chain.rs` fn `stresses`).
+fn stresses<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
+    let h = job.h;
+    for i in 0..h.n_joints as usize {
+        let base = job.link_base(i);
+        let dim = h.link_dim[i] as usize;
+        let e_off = h.link_e_off[i] as usize;
+        let n_points = h.link_points[i] as usize;
+        let fs = h.foreshortening != 0 && dim > 0;
+        let rec = 2 + dim + if fs { dim * dim } else { 0 };
+        let curv = base + L_HEAD + (n_points + 1) * rec + dim + dim * dim;
+        let mut kmax = F::of(0.0);
+        for r in 0..h.link_curv[i] as usize {
+            let mut v = F::of(0.0);
+            for a in 0..dim {
+                v += job.tab(curv + r * dim + a) * s.x[e_off + a];
+            }
+            kmax = kmax.max(v.abs());
+        }
+        s.stress[i] = job.tab(base + L_STRESS_SCALE) * kmax;
+    }
+}
+
+/// Compensated `sum += v` (Kahan): `c` carries what the last addition lost.
+#[inline]
+fn kahan_add<F: Real>(sum: &mut F, c: &mut F, v: F) {
+    let y = v - *c;
+    let t = *sum + y;
+    *c = (t - *sum) - y;
+    *sum = t;
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn observe must change together
+/// One observation of the state after a step (or at `t = 0`): the CPU path's sample, runaway
+/// check and `MetricsAccumulator::observe`. Needs `evaluate` at this state done. Returns false
+/// when the run stops (status set).
+fn observe<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    st: &mut SimState<F>,
+    t: F,
+    h_step: F,
+    in_move: bool,
+    at_tf: bool,
+) -> bool {
+    let nq = job.h.n_joints as usize;
+    s.tip = tip_and_deflections(job, s, Which::Model);
+    s.tip_ref = tip_and_deflections(job, s, Which::Rigid);
+    stresses(job, s);
+    for j in 0..nq {
+        let err = s.x[j] - s.q_ref[j];
+        if err.abs() > F::of(RUNAWAY_JOINT_ERROR) {
+            fail(st, OUT_RUNAWAY_JOINT, t, j as u32, err);
+            return false;
+        }
+        if s.defl[j].abs() > job.par(P_LENGTH + j) {
+            fail(st, OUT_RUNAWAY_DEFL, t, j as u32, s.defl[j]);
+            return false;
+        }
+    }
+    let (dx, dy) = (s.tip[0] - s.tip_ref[0], s.tip[1] - s.tip_ref[1]);
+    let tip_err = (dx * dx + dy * dy).sqrt();
+    let r = &mut st.r;
+    if in_move {
+        for j in 0..nq {
+            r[S_ERR_MAX + j] = r[S_ERR_MAX + j].max((s.x[j] - s.q_ref[j]).abs());
+        }
+        r[S_TIP_ERR_MAX] = r[S_TIP_ERR_MAX].max(tip_err);
+    }
+    if at_tf {
+        for j in 0..nq {
+            r[S_PAPER_ERR + j] =
+                F::of(100.0) * (s.x[j] - s.q_ref[j]).abs() / job.par(P_PAPER_REF + j);
+        }
+        r[S_TIP_ERR_TF] = tip_err;
+        st.i[I_HAS_TF] = 1;
+    } else if !in_move {
+        r[S_RESIDUAL] = r[S_RESIDUAL].max(tip_err);
+        if tip_err > job.par(P_SETTLE_BAND) {
+            r[S_LAST_OUT] = t;
+            st.i[I_HAS_LAST_OUT] = 1;
+        }
+    }
+    for j in 0..nq {
+        r[S_DEFL_MAX + j] = r[S_DEFL_MAX + j].max(s.defl[j].abs());
+        r[S_STRESS_MAX + j] = r[S_STRESS_MAX + j].max(s.stress[j]);
+        r[S_TAU_PEAK + j] = r[S_TAU_PEAK + j].max(s.tau[j].abs());
+    }
+    // Trapezoidal rule for the integrals over the steps taken.
+    let half = F::of(0.5);
+    if st.i[I_OBSERVED] > 0 {
+        for j in 0..nq {
+            let (tau0, qd0) = (r[S_PREV_TAU + j], r[S_PREV_QD + j]);
+            let (mut sum, mut c) = (r[S_TAU_SQ + j], r[S_TAU_SQ_C + j]);
+            kahan_add(
+                &mut sum,
+                &mut c,
+                half * h_step * (tau0 * tau0 + s.tau[j] * s.tau[j]),
+            );
+            r[S_TAU_SQ + j] = sum;
+            r[S_TAU_SQ_C + j] = c;
+            let (mut e, mut ec) = (r[S_ENERGY], r[S_ENERGY_C]);
+            kahan_add(
+                &mut e,
+                &mut ec,
+                half * h_step * ((tau0 * qd0).abs() + (s.tau[j] * s.xd[j]).abs()),
+            );
+            r[S_ENERGY] = e;
+            r[S_ENERGY_C] = ec;
+        }
+    }
+    r[S_PREV_T] = t;
+    for j in 0..nq {
+        r[S_PREV_TAU + j] = s.tau[j];
+        r[S_PREV_QD + j] = s.xd[j];
+    }
+    st.i[I_OBSERVED] += 1;
+    true
+}
+
+fn fail<F: Real>(st: &mut SimState<F>, code: u32, t: F, index: u32, value: F) {
+    st.i[I_STATUS] = code;
+    st.i[I_FAIL_INDEX] = index;
+    st.r[S_FAIL_T] = t;
+    st.r[S_FAIL_VALUE] = value;
+}
+
+/// First non-finite component of `v[..n]`.
+fn first_non_finite<F: Real>(v: &[F], n: usize) -> Option<usize> {
+    (0..n).find(|&a| !v[a].is_finite())
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn start must change together
+/// Initial state `y0` and the observation at `t = 0`.
+fn start<F: Real>(job: &Job<F>, s: &mut Scratch<F>, st: &mut SimState<F>) {
+    let h = job.h;
+    let (n, nq) = (h.ndof as usize, h.n_joints as usize);
+    let len = state_len(h);
+    let first = if h.mode == MODE_PRESCRIBED { nq } else { 0 };
+    for a in 0..MAX_STATE {
+        s.y[a] = F::of(0.0);
+        s.yc[a] = F::of(0.0);
+    }
+    for a in 0..(n - first) {
+        s.y[a] = job.par(P_X0 + first + a);
+    }
+    st.i[I_STARTED] = 1;
+    for a in 0..len {
+        s.ytmp[a] = s.y[a];
+    }
+    let t0 = F::of(0.0);
+    if let Err(p) = rhs(job, s, t0, h.seg_piece[0]) {
+        fail(st, OUT_PIVOT_OBSERVER, t0, p, F::of(0.0));
+        return;
+    }
+    for a in 0..len {
+        s.k1[a] = s.k[a];
+    }
+    observe(job, s, st, t0, F::of(0.0), true, false);
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn run_chunk must change together
+/// Up to `budget` right-hand-side evaluations from the persisted state `st` (the kernel's one
+/// dispatch). The RK4 step is a machine of four stages, one evaluation each (`I_SUB`): the
+/// second, third and fourth RK4 stages, then the observation after the step, which is also
+/// the next step's first stage. A dispatch may stop between any two stages: Mesa's lavapipe
+/// ends any loop once a shader has run 65535 loop iterations in all, so a dispatch there
+/// must be a few evaluations long (see `gpu.rs`).
+pub fn run_chunk<F: Real>(job: &Job<F>, st: &mut SimState<F>, budget: u32) {
+    let mut s = Scratch::new();
+    let h = job.h;
+    let len = state_len(h);
+    let mut done = 0;
+    if st.i[I_STARTED] == 0 {
+        start(job, &mut s, st);
+        done = 1;
+    } else {
+        for a in 0..len {
+            s.y[a] = st.r[S_Y + a];
+            s.yc[a] = st.r[S_YC + a];
+            s.k1[a] = st.r[S_K1 + a];
+            s.acc[a] = st.r[S_ACC + a];
+            s.ytmp[a] = st.r[S_YTMP + a];
+        }
+    }
+    while st.i[I_STATUS] == OUT_RUNNING && done < budget {
+        let seg = st.i[I_SEG] as usize;
+        if seg + 1 >= h.n_segments as usize {
+            st.i[I_STATUS] = OUT_COMPLETED;
+            break;
+        }
+        if !rk4_stage(job, &mut s, st, seg, len) {
+            break;
+        }
+        done += 1;
+    }
+    for a in 0..len {
+        st.r[S_Y + a] = s.y[a];
+        st.r[S_YC + a] = s.yc[a];
+        st.r[S_K1 + a] = s.k1[a];
+        st.r[S_ACC + a] = s.acc[a];
+        st.r[S_YTMP + a] = s.ytmp[a];
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn rk4_stage must change together
+/// One stage of the classic RK4 step from `(t, y)` (`k1` known) to `t_next` in segment `seg`:
+/// stage `I_SUB` = 0, 1, 2 evaluate `k2`, `k3`, `k4` (the last one followed by the compensated
+/// update of `y`), stage 3 evaluates and observes the new state. Returns false when the run
+/// stops (status set).
+fn rk4_stage<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    st: &mut SimState<F>,
+    seg: usize,
+    len: usize,
+) -> bool {
+    let h = job.h;
+    let n_steps = h.seg_steps[seg];
+    let i = st.i[I_STEP_IN_SEG];
+    let t0 = job.par(P_SEG_T0 + seg);
+    let hs = job.par(P_SEG_H + seg);
+    let last = i + 1 == n_steps;
+    let t = t0 + F::of(i as f64) * hs;
+    let t_next = if last {
+        job.par(P_SEG_T1 + seg)
+    } else {
+        t0 + F::of((i + 1) as f64) * hs
+    };
+    let hh = t_next - t;
+    let half_h = F::of(0.5) * hh;
+    let t_half = t + half_h;
+    let sub = st.i[I_SUB];
+    let piece = h.seg_piece[seg];
+    if sub == 0 {
+        if st.i[I_STEPS] >= h.max_steps {
+            fail(st, OUT_TOO_MANY_STEPS, t, h.max_steps, F::of(0.0));
+            return false;
+        }
+        for a in 0..len {
+            s.acc[a] = s.k1[a];
+            s.ytmp[a] = s.y[a] + half_h * s.k1[a];
+        }
+    }
+    if sub < 3 {
+        let ts = if sub == 2 { t_next } else { t_half };
+        if let Some(a) = first_non_finite(&s.ytmp, len) {
+            fail(st, OUT_NON_FINITE, ts, a as u32, s.ytmp[a]);
+            return false;
+        }
+        if let Err(p) = rhs(job, s, ts, piece) {
+            fail(st, OUT_PIVOT, ts, p, F::of(0.0));
+            return false;
+        }
+        let two = F::of(2.0);
+        for a in 0..len {
+            if sub == 2 {
+                s.acc[a] += s.k[a];
+            } else {
+                s.acc[a] += two * s.k[a];
+                let w = if sub == 0 { half_h } else { hh };
+                s.ytmp[a] = s.y[a] + w * s.k[a];
+            }
+        }
+        if sub == 2 {
+            let sixth = hh / F::of(6.0);
+            for a in 0..len {
+                let (mut y, mut c) = (s.y[a], s.yc[a]);
+                kahan_add(&mut y, &mut c, sixth * s.acc[a]);
+                s.y[a] = y;
+                s.yc[a] = c;
+            }
+            if let Some(a) = first_non_finite(&s.y, len) {
+                fail(st, OUT_NON_FINITE, t_next, a as u32, s.y[a]);
+                return false;
+            }
+            for a in 0..len {
+                s.ytmp[a] = s.y[a];
+            }
+        }
+        st.i[I_SUB] = sub + 1;
+        return true;
+    }
+    // The observation after the step is also the next step's first stage.
+    st.i[I_STEPS] += 1;
+    let next_piece = if last {
+        st.i[I_SEG] += 1;
+        st.i[I_STEP_IN_SEG] = 0;
+        h.seg_piece[seg + 1]
+    } else {
+        st.i[I_STEP_IN_SEG] += 1;
+        piece
+    };
+    st.i[I_SUB] = 0;
+    if let Err(p) = rhs(job, s, t_next, next_piece) {
+        fail(st, OUT_PIVOT_OBSERVER, t_next, p, F::of(0.0));
+        return false;
+    }
+    for a in 0..len {
+        s.k1[a] = s.k[a];
+    }
+    let tf_seg = h.tf_segment as usize;
+    observe(job, s, st, t_next, hh, seg <= tf_seg, last && seg == tf_seg)
+}
+
+/// Convert a packed job's reals into `F`.
+pub fn reals<F: Real>(v: &[f64]) -> Vec<F> {
+    v.iter().map(|&x| F::of(x)).collect()
+}
+
+/// Run a whole job in `F` in chunks of `chunk` evaluations (as the GPU does) and return the
+/// CPU path's result type.
+pub fn simulate<F: Real>(job: &Packed, chunk: u32) -> ModelRun {
+    let (p, t) = (reals::<F>(&job.params), reals::<F>(&job.tables));
+    let view = Job {
+        h: &job.header,
+        p: &p,
+        t: &t,
+    };
+    let mut st = SimState::<F>::default();
+    while st.i[I_STATUS] == OUT_RUNNING {
+        run_chunk(&view, &mut st, chunk.max(1));
+    }
+    to_model_run(&job.info, &st)
+}
+
+/// The CPU path's `ModelRun` from a finished state (metrics as `MetricsAccumulator::finish`
+/// builds them, outcome messages as the CPU path words them).
+pub fn to_model_run<F: Real>(info: &JobInfo, st: &SimState<F>) -> ModelRun {
+    let steps = st.i[I_STEPS] as usize;
+    let (outcome, metrics) = match st.i[I_STATUS] {
+        OUT_COMPLETED => (Outcome::Completed, Some(finish(info, st))),
+        code => {
+            let t = st.r[S_FAIL_T].to_f64_short();
+            (
+                Outcome::Diverged {
+                    t,
+                    reason: reason(info, code, t, st.i[I_FAIL_INDEX], st.r[S_FAIL_VALUE]),
+                },
+                None,
+            )
+        }
+    };
+    let completed = outcome == Outcome::Completed;
+    ModelRun {
+        model: info.model.clone(),
+        flexible: info.flexible.clone(),
+        outcome,
+        metrics,
+        stats: RunStats {
+            omega_max: info.omega_max,
+            dt: Some(info.dt),
+            steps: if completed { steps } else { 0 },
+            rejected: 0,
+            rhs_evals: if completed { 4 * steps } else { 0 },
+        },
+        series: None,
+    }
+}
+
+/// The CPU path's wording of a diverged run (`integrate::IntegrateError` and `simulate.rs`).
+fn reason<F: Real>(info: &JobInfo, code: u32, t: f64, index: u32, value: F) -> String {
+    let prescribed_words = if info.prescribed {
+        "elastic mass matrix"
+    } else {
+        "mass matrix"
+    };
+    let pivot = format!("{prescribed_words} not positive definite (pivot {index})");
+    let v = value.to_f64();
+    match code {
+        OUT_NON_FINITE => {
+            format!("state became non-finite at t = {t}: component {index} is {v}")
+        }
+        OUT_PIVOT => format!("right-hand side failed at t = {t}: {pivot}"),
+        OUT_PIVOT_OBSERVER => format!("stopped by observer at t = {t}: {pivot}"),
+        OUT_RUNAWAY_JOINT => format!(
+            "stopped by observer at t = {t}: runaway: joint {} is {v:.3} rad off its reference",
+            index + 1
+        ),
+        OUT_RUNAWAY_DEFL => format!(
+            "stopped by observer at t = {t}: runaway: link {} deflects {v:.3} m, more than its length",
+            index + 1
+        ),
+        OUT_TOO_MANY_STEPS => format!(
+            "too many steps: limit of {} (accepted + rejected) reached at t = {t}",
+            info.max_steps
+        ),
+        other => format!("GPU kernel left the run unfinished (status {other})"),
+    }
+}
+
+/// `MetricsAccumulator::finish` on the twin's accumulators.
+fn finish<F: Real>(info: &JobInfo, st: &SimState<F>) -> Metrics {
+    let n = info.q_start.len();
+    let r = |k: usize| st.r[k].to_f64();
+    let per = |off: usize| (0..n).map(|j| r(off + j)).collect::<Vec<f64>>();
+    let dq: Vec<f64> = (0..n).map(|j| info.q_end[j] - info.q_start[j]).collect();
+    let err_max = per(S_ERR_MAX);
+    let has_tf = st.i[I_HAS_TF] != 0;
+    let span = r(S_PREV_T);
+    let tau_rms = per(S_TAU_SQ)
+        .iter()
+        .map(|&i| if span > 0.0 { (i / span).sqrt() } else { 0.0 })
+        .collect();
+    let err_pct = (0..n)
+        .map(|j| {
+            if dq[j] != 0.0 {
+                100.0 * err_max[j] / dq[j].abs()
+            } else {
+                f64::NAN
+            }
+        })
+        .collect();
+    let window = info.t_end - info.t_f;
+    let (residual_amp, settle_time, settled) = if window > 1e-12 {
+        let settled_at = if st.i[I_HAS_LAST_OUT] != 0 {
+            r(S_LAST_OUT) - info.t_f
+        } else {
+            0.0
+        };
+        let settled = settled_at <= 0.8 * window;
+        (
+            Some(r(S_RESIDUAL)),
+            settled.then_some(settled_at),
+            Some(settled),
+        )
+    } else {
+        (None, None, None)
+    };
+    let stress_max = per(S_STRESS_MAX);
+    let yielded = stress_max
+        .iter()
+        .zip(&info.yield_strength)
+        .map(|(s, y)| y.is_some_and(|y| *s > y))
+        .collect();
+    Metrics {
+        err_max,
+        err_pct,
+        paper_err: if has_tf {
+            per(S_PAPER_ERR)
+        } else {
+            vec![f64::NAN; n]
+        },
+        tip_err_max: r(S_TIP_ERR_MAX),
+        tip_err_tf: if has_tf { r(S_TIP_ERR_TF) } else { f64::NAN },
+        defl_max: per(S_DEFL_MAX),
+        residual_amp,
+        settle_time,
+        settled,
+        tau_peak: per(S_TAU_PEAK),
+        tau_rms,
+        energy: r(S_ENERGY),
+        stress_max,
+        yielded,
+    }
+}

@@ -1,0 +1,577 @@
+//! The GPU backend against the trusted CPU path: the packed twin in f64 (to rounding), the
+//! twin in f32 (the GPU's precision), and the WGSL kernel on whatever adapter exists.
+
+use flexsweep::backend::gpu::{GpuContext, TOLERANCES};
+use flexsweep::backend::packed::{pack, Packed, Unsupported};
+use flexsweep::backend::twin;
+use flexsweep::config::Config;
+use flexsweep::metrics::Metrics;
+use flexsweep::simulate::{ModelRun, Outcome, Scenario};
+use std::path::Path;
+
+fn paper_with(sets: &[(&str, &str)]) -> Scenario {
+    let text = std::fs::read_to_string("sweeps/paper.toml").expect("sweeps/paper.toml");
+    let sets: Vec<(String, String)> = sets
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+    let cfg = Config::from_toml_str(&text, "paper.toml", Path::new("sweeps"), &sets)
+        .expect("paper config");
+    Scenario::from_config(&cfg).expect("paper scenario")
+}
+
+/// `(name, value)` of every scalar metric, per joint where it has joints (`Option`s as 0/1 flag
+/// and value).
+fn flat(m: &Metrics) -> Vec<(String, f64)> {
+    let mut v = Vec::new();
+    let mut per = |name: &str, xs: &[f64]| {
+        for (j, x) in xs.iter().enumerate() {
+            v.push((format!("{name}_{}", j + 1), *x));
+        }
+    };
+    per("err_max", &m.err_max);
+    per("err_pct", &m.err_pct);
+    per("paper_err", &m.paper_err);
+    per("defl_max", &m.defl_max);
+    per("tau_peak", &m.tau_peak);
+    per("tau_rms", &m.tau_rms);
+    per("stress_max", &m.stress_max);
+    v.push(("tip_err_max".into(), m.tip_err_max));
+    v.push(("tip_err_tf".into(), m.tip_err_tf));
+    v.push(("energy".into(), m.energy));
+    v.push((
+        "residual_amp".into(),
+        m.residual_amp.unwrap_or(f64::INFINITY),
+    ));
+    v.push(("settle_time".into(), m.settle_time.unwrap_or(f64::INFINITY)));
+    v.push((
+        "settled".into(),
+        m.settled.map(|s| s as u8 as f64).unwrap_or(-1.0),
+    ));
+    v
+}
+
+/// Largest relative difference over the metrics of two runs, `|a - b| / (abs + rel |b|)`
+/// style: returns the worst `|a - b| - (abs + rel |b|)` violation as (name, a, b) if any.
+fn compare(a: &Metrics, b: &Metrics, abs: f64, rel: f64) -> Result<f64, String> {
+    let (fa, fb) = (flat(a), flat(b));
+    let mut worst: f64 = 0.0;
+    for ((name, x), (_, y)) in fa.iter().zip(&fb) {
+        if x.is_nan() && y.is_nan() || x == y {
+            continue;
+        }
+        let d = (x - y).abs();
+        if d.is_nan() || d > abs + rel * y.abs() {
+            return Err(format!("{name}: {x:e} vs {y:e} (diff {d:e})"));
+        }
+        if y.abs() > 0.0 {
+            worst = worst.max(d / y.abs());
+        }
+    }
+    if a.yielded != b.yielded {
+        return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
+    }
+    Ok(worst)
+}
+
+fn cpu(s: &Scenario, model: &str) -> ModelRun {
+    s.simulate(model, false).expect("cpu simulate")
+}
+
+fn short_modal(extra: &[(&str, &str)]) -> Scenario {
+    let mut sets = vec![
+        ("arm.links.0.modes", "2"),
+        ("arm.links.1.modes", "2"),
+        ("simulation.t_end", "0.6"),
+    ];
+    sets.extend_from_slice(extra);
+    paper_with(&sets)
+}
+
+fn scenario_text(text: &str, sets: &[(&str, &str)]) -> Scenario {
+    let sets: Vec<(String, String)> = sets
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+    let cfg =
+        Config::from_toml_str(text, "paper.toml", Path::new("sweeps"), &sets).expect("config");
+    Scenario::from_config(&cfg).expect("scenario")
+}
+
+/// The paper arm with joints that travel different distances on a shared `t_acc`, `t_f`
+/// (so the kinks of the two joints differ only through the shared values) and `q_end`.
+fn paper_tacc(q_end: &str, sets: &[(&str, &str)]) -> Scenario {
+    let text = std::fs::read_to_string("sweeps/paper.toml").expect("sweeps/paper.toml");
+    let text = text.replace("vm = 4.7124", "t_acc = [0.2, 0.15]").replace(
+        "q_end = [1.5707963267948966, 1.5707963267948966]",
+        &format!("q_end = {q_end}"),
+    );
+    scenario_text(&text, sets)
+}
+
+/// A named (scenario, model) case.
+struct Case {
+    name: &'static str,
+    scenario: Scenario,
+    model: &'static str,
+}
+
+fn case(name: &'static str, scenario: Scenario, model: &'static str) -> Case {
+    Case {
+        name,
+        scenario,
+        model,
+    }
+}
+
+const FE2: [(&str, &str); 2] = [("arm.links.0.elements", "2"), ("arm.links.1.elements", "2")];
+
+/// The agreement grid: RR, RF, FF; open loop, pd, prescribed; modal and full FE links;
+/// trapezoid and quintic; damping, yield, payload, hub inertia, no foreshortening; a post-move
+/// window for residual vibration and settling. Horizons are short so the grid runs in seconds.
+fn grid() -> Vec<Case> {
+    let pd = [
+        ("actuation.mode", "pd"),
+        ("actuation.kp", "[50.0, 20.0]"),
+        ("actuation.kd", "[2.0, 1.0]"),
+    ];
+    let with = |base: &[(&'static str, &'static str)], more: &[(&'static str, &'static str)]| {
+        let mut v = base.to_vec();
+        v.extend_from_slice(more);
+        v
+    };
+    vec![
+        case("open RR modal", short_modal(&[]), "RR"),
+        case("open RF modal", short_modal(&[]), "RF"),
+        case("open FF modal", short_modal(&[]), "FF"),
+        case(
+            "open FF FE4 short",
+            paper_with(&[("simulation.t_end", "0.03")]),
+            "FF",
+        ),
+        case(
+            "open RF FE2",
+            paper_with(&with(&FE2, &[("simulation.t_end", "0.25")])),
+            "RF",
+        ),
+        case(
+            "pd FF modal window",
+            short_modal(&with(
+                &pd,
+                &[
+                    ("simulation.t_end", "0.75"),
+                    ("arm.links.0.zeta", "0.05"),
+                    ("arm.links.1.zeta", "0.05"),
+                ],
+            )),
+            "FF",
+        ),
+        case(
+            "pd RF FE2 window",
+            paper_with(&with(&with(&FE2, &pd), &[("simulation.t_end", "0.7")])),
+            "RF",
+        ),
+        case(
+            "prescribed RF modal settles (g = 0)",
+            short_modal(&[
+                ("actuation.mode", "prescribed"),
+                ("simulation.t_end", "1.5"),
+                ("arm.links.0.zeta", "0.2"),
+                ("arm.links.1.zeta", "0.2"),
+                ("arm.g", "0"),
+                ("metrics.settle_band", "0.003"),
+            ]),
+            "RF",
+        ),
+        case(
+            "pd RR window",
+            paper_with(&with(&pd, &[("simulation.t_end", "0.9")])),
+            "RR",
+        ),
+        case(
+            "prescribed FF modal window",
+            short_modal(&[
+                ("actuation.mode", "prescribed"),
+                ("simulation.t_end", "0.9"),
+                ("arm.links.0.zeta", "0.02"),
+                ("arm.links.1.zeta", "0.02"),
+            ]),
+            "FF",
+        ),
+        case(
+            "prescribed RF FE2 window",
+            paper_with(&with(
+                &FE2,
+                &[
+                    ("actuation.mode", "prescribed"),
+                    ("simulation.t_end", "0.4"),
+                    ("trajectory.t_f", "0.3"),
+                    ("trajectory.vm", "9.0"),
+                ],
+            )),
+            "RF",
+        ),
+        case(
+            "prescribed RR",
+            paper_with(&[("actuation.mode", "prescribed")]),
+            "RR",
+        ),
+        case(
+            "quintic FF modal yield",
+            short_modal(&[
+                ("trajectory.profile", "quintic"),
+                ("arm.links.0.yield_strength", "2.5e8"),
+                ("arm.links.1.yield_strength", "2.5e8"),
+            ]),
+            "FF",
+        ),
+        case(
+            "open FF modal payload hub no-foreshortening",
+            short_modal(&[
+                ("arm.payload_ratio", "0.3"),
+                ("arm.joints.0.hub_inertia", "0.002"),
+                ("arm.joints.1.hub_inertia", "0.001"),
+                ("arm.joints.1.motor_inertia", "0.0005"),
+                ("arm.foreshortening", "false"),
+                ("arm.joints.0.friction", "0.05"),
+            ]),
+            "FF",
+        ),
+        case(
+            "open FR modal undeformed, per-joint kinks",
+            paper_tacc(
+                "[1.2, -0.7]",
+                &[
+                    ("arm.links.0.modes", "2"),
+                    ("arm.links.1.modes", "2"),
+                    ("simulation.initial", "undeformed"),
+                ],
+            ),
+            "FR",
+        ),
+    ]
+}
+
+#[test]
+fn twin_f64_reproduces_cpu_on_the_grid() {
+    for c in grid() {
+        let job = pack(&c.scenario, c.model).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+        let want = cpu(&c.scenario, c.model);
+        assert_eq!(want.outcome, Outcome::Completed, "{} (cpu)", c.name);
+        let got = twin::simulate::<f64>(&job, 997);
+        assert_eq!(got.outcome, Outcome::Completed, "{}", c.name);
+        assert_eq!(got.stats.steps, want.stats.steps, "{} steps", c.name);
+        let worst = compare(
+            got.metrics.as_ref().unwrap(),
+            want.metrics.as_ref().unwrap(),
+            1e-12,
+            1e-9,
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", c.name));
+        eprintln!(
+            "{:48} {:6} steps, worst relative difference {worst:.1e}",
+            c.name, got.stats.steps
+        );
+    }
+}
+
+/// A step far beyond RK4's stability limit diverges on both paths, at the same time and for
+/// the same reason.
+#[test]
+fn twin_and_cpu_diverge_alike() {
+    let s = short_modal(&[
+        ("simulation.dt", "0.004"),
+        ("simulation.sample_dt", "0.004"),
+    ]);
+    let want = cpu(&s, "FF");
+    let got = twin::simulate::<f64>(&pack(&s, "FF").expect("pack"), 997);
+    eprintln!("cpu:  {:?}\ntwin: {:?}", want.outcome, got.outcome);
+    match (&want.outcome, &got.outcome) {
+        (Outcome::Diverged { t: ta, reason: ra }, Outcome::Diverged { t: tb, reason: rb }) => {
+            assert!((ta - tb).abs() < 1e-12, "{ta} vs {tb}");
+            assert_eq!(reason_kind(ra), reason_kind(rb));
+        }
+        other => panic!("both should diverge: {other:?}"),
+    }
+}
+
+/// The kind of a divergence message, without its numbers: "stopped by observer / runaway: link".
+fn reason_kind(reason: &str) -> String {
+    let words: Vec<&str> = reason
+        .split_whitespace()
+        .filter(|w| !w.chars().any(|c| c.is_ascii_digit()))
+        .collect();
+    words.join(" ")
+}
+
+/// What the GPU cannot take is refused with a reason, and runs on the CPU instead.
+#[test]
+fn pack_refuses_what_the_kernel_cannot_run() {
+    let big = paper_with(&[("arm.links.0.elements", "6")]);
+    assert!(matches!(
+        pack(&big, "FF"),
+        Err(Unsupported::TooManyDof { ndof: 22 })
+    ));
+    assert!(pack(&big, "RF").is_ok());
+    let dopri = paper_with(&[("simulation.integrator", "dopri5")]);
+    assert_eq!(pack(&dopri, "RR").unwrap_err(), Unsupported::Dopri5);
+    assert!(matches!(
+        pack(&short_modal(&[]), "RX"),
+        Err(Unsupported::Setup(_))
+    ));
+}
+
+/// Per-metric worst differences `(abs, rel)` of `a` against `b`, for measuring tolerances.
+fn measure(acc: &mut Vec<(String, f64, f64)>, a: &Metrics, b: &Metrics) {
+    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
+        let key = name
+            .trim_end_matches(|c: char| c == '_' || c.is_ascii_digit())
+            .to_string();
+        let d = if x == y || (x.is_nan() && y.is_nan()) {
+            0.0
+        } else {
+            (x - y).abs()
+        };
+        let r = if y.abs() > 0.0 { d / y.abs() } else { d };
+        match acc.iter_mut().find(|e| e.0 == key) {
+            Some(e) => {
+                e.1 = e.1.max(d);
+                e.2 = e.2.max(r);
+            }
+            None => acc.push((key, d, r)),
+        }
+    }
+}
+
+/// The twin in f32 (the GPU's arithmetic) against itself in f64: prints the measured
+/// differences per metric and checks them against the tolerances the GPU is held to.
+#[test]
+fn twin_f32_within_tolerances_of_f64() {
+    let mut acc = Vec::new();
+    for c in grid() {
+        let job = pack(&c.scenario, c.model).expect("pack");
+        let hi = twin::simulate::<f64>(&job, 997);
+        let lo = twin::simulate::<f32>(&job, 997);
+        assert_eq!(lo.outcome, Outcome::Completed, "{}", c.name);
+        let (a, b) = (lo.metrics.as_ref().unwrap(), hi.metrics.as_ref().unwrap());
+        let mut one = Vec::new();
+        measure(&mut one, a, b);
+        eprintln!(
+            "{}: {:?}",
+            c.name,
+            one.iter()
+                .filter(|e| e.1 > 0.0)
+                .map(|e| format!("{} {:.1e}/{:.1e}", e.0, e.1, e.2))
+                .collect::<Vec<_>>()
+        );
+        measure(&mut acc, a, b);
+        within_tolerances(a, b).unwrap_or_else(|e| panic!("{}: {e}", c.name));
+    }
+    for (k, d, r) in &acc {
+        eprintln!("{k:14} abs {d:.2e}  rel {r:.2e}");
+    }
+}
+
+/// The tolerance `(abs, rel)` of a metric key.
+fn tolerance(key: &str) -> (f64, f64) {
+    TOLERANCES
+        .iter()
+        .find(|t| t.0 == key)
+        .map(|t| (t.1, t.2))
+        .unwrap_or_else(|| panic!("no tolerance for {key}"))
+}
+
+/// Every metric of `a` (GPU) within the stated tolerances of `b` (CPU, f64).
+fn within_tolerances(a: &Metrics, b: &Metrics) -> Result<(), String> {
+    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
+        let key = name.trim_end_matches(|c: char| c == '_' || c.is_ascii_digit());
+        let (abs, rel) = tolerance(key);
+        if x == y || (x.is_nan() && y.is_nan()) {
+            continue;
+        }
+        let d = (x - y).abs();
+        if d.is_nan() || d > abs + rel * y.abs() {
+            return Err(format!(
+                "{name}: gpu {x:e} vs cpu {y:e} (diff {d:.2e}, allowed {abs:e} + {rel:e} |cpu|)"
+            ));
+        }
+    }
+    if a.yielded != b.yielded {
+        return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
+    }
+    Ok(())
+}
+
+/// A context on any adapter (lavapipe included), or None with the skip line; with
+/// SWEEP_REQUIRE_GPU=1 no adapter is a failure.
+fn gpu() -> Option<GpuContext> {
+    match GpuContext::new(true) {
+        Ok(ctx) => {
+            eprintln!("adapter: {:?}", ctx.adapter_summary());
+            Some(ctx)
+        }
+        Err(e) => {
+            if std::env::var("SWEEP_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("SWEEP_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            }
+            eprintln!("skipped: no GPU adapter ({e})");
+            None
+        }
+    }
+}
+
+/// The diverging point: a step far beyond RK4's stability limit.
+fn diverging() -> Case {
+    case(
+        "diverging FF modal, dt 4 ms",
+        short_modal(&[
+            ("simulation.dt", "0.004"),
+            ("simulation.sample_dt", "0.004"),
+        ]),
+        "FF",
+    )
+}
+
+#[test]
+fn gpu_matches_cpu_on_the_grid() {
+    let Some(ctx) = gpu() else { return };
+    let mut cases = grid();
+    cases.push(diverging());
+    // The invalid point: a chain too large for the kernel stays on the CPU.
+    let big = paper_with(&[("arm.links.0.elements", "6")]);
+    assert!(pack(&big, "FF").is_err());
+    let jobs: Vec<Packed> = cases
+        .iter()
+        .map(|c| pack(&c.scenario, c.model).expect("pack"))
+        .collect();
+    let t0 = std::time::Instant::now();
+    let results = ctx.run(&jobs).expect("gpu run");
+    eprintln!(
+        "gpu: {} jobs in {:.2} s",
+        jobs.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    let mut measured = Vec::new();
+    let mut failures = Vec::new();
+    for ((c, job), r) in cases.iter().zip(&jobs).zip(&results) {
+        let got = r.to_model_run(job);
+        let want = cpu(&c.scenario, c.model);
+        match (&got.outcome, &want.outcome) {
+            (Outcome::Completed, Outcome::Completed) => {
+                assert_eq!(got.stats.steps, want.stats.steps, "{} steps", c.name);
+                let (a, b) = (
+                    got.metrics.as_ref().unwrap(),
+                    want.metrics.as_ref().unwrap(),
+                );
+                measure(&mut measured, a, b);
+                if let Err(e) = within_tolerances(a, b) {
+                    failures.push(format!("{}: {e}", c.name));
+                }
+            }
+            (Outcome::Diverged { t: ta, reason: ra }, Outcome::Diverged { t: tb, reason: rb }) => {
+                eprintln!("{}: gpu {ra} / cpu {rb}", c.name);
+                assert!(
+                    (ta - tb).abs() <= 1e-6 * (1.0 + tb),
+                    "{}: {ta} vs {tb}",
+                    c.name
+                );
+                assert_eq!(ra.split(':').next(), rb.split(':').next(), "{}", c.name);
+            }
+            (a, b) => failures.push(format!("{}: gpu {a:?} vs cpu {b:?}", c.name)),
+        }
+    }
+    for (k, d, r) in &measured {
+        eprintln!("gpu vs cpu {k:14} abs {d:.2e}  rel {r:.2e}");
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Several batches, the second dispatch dimension and many short time chunks give the very
+/// same numbers as one batch.
+#[test]
+fn gpu_batching_does_not_change_results() {
+    let Some(mut ctx) = gpu() else { return };
+    let cases = grid();
+    let jobs: Vec<Packed> = cases
+        .iter()
+        .take(5)
+        .map(|c| pack(&c.scenario, c.model).expect("pack"))
+        .collect();
+    let one = ctx.run(&jobs).expect("gpu run");
+    ctx.options.max_groups_x = Some(1);
+    ctx.options.max_batch_jobs = Some(2);
+    ctx.options.evals_per_dispatch = Some(7);
+    let many = ctx.run(&jobs).expect("gpu run, small batches");
+    for (k, (a, b)) in one.iter().zip(&many).enumerate() {
+        assert_eq!(a.state, b.state, "job {k}");
+    }
+}
+
+#[test]
+fn backend_choice_parses() {
+    use flexsweep::backend::BackendChoice;
+    assert_eq!("auto".parse::<BackendChoice>(), Ok(BackendChoice::Auto));
+    assert_eq!("gpu".parse::<BackendChoice>(), Ok(BackendChoice::Gpu));
+    assert_eq!("cpu".parse::<BackendChoice>(), Ok(BackendChoice::Cpu));
+    assert!("cuda".parse::<BackendChoice>().is_err());
+}
+
+/// Jobs the kernel cannot take run on the CPU; the rest on the GPU; results in job order.
+#[test]
+fn backend_routes_unsupported_jobs_to_the_cpu() {
+    let Some(ctx) = gpu() else { return };
+    let modal = short_modal(&[("simulation.t_end", "0.1")]);
+    let dopri = paper_with(&[
+        ("simulation.integrator", "dopri5"),
+        ("simulation.t_end", "0.1"),
+    ]);
+    let jobs = [(&modal, "RF"), (&dopri, "RR"), (&modal, "RX")];
+    let (runs, report) = flexsweep::backend::run_jobs_on(Some(&ctx), &jobs);
+    eprintln!("{report:?}");
+    assert_eq!((report.gpu_jobs, report.cpu_jobs), (1, 2));
+    let rf = runs[0].as_ref().expect("RF on the GPU");
+    assert_eq!(rf.model, "RF");
+    let want = cpu(&modal, "RF");
+    within_tolerances(rf.metrics.as_ref().unwrap(), want.metrics.as_ref().unwrap())
+        .expect("RF within tolerances");
+    assert!(
+        runs[1].as_ref().is_ok_and(|r| r.stats.dt.is_none()),
+        "dopri5 ran on the CPU"
+    );
+    assert!(runs[2].is_err(), "a bad model is the CPU path's error");
+}
+
+/// `sweep bench` in miniature, for measuring by hand (not run by default):
+/// `WGPU_BACKEND=vulkan BENCH_POINTS=64 cargo test --release --test gpu bench -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn bench_table() {
+    use flexsweep::backend::{bench_cases, bench_cpu, bench_gpu, bench_grid};
+    let points: usize = std::env::var("BENCH_POINTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(64);
+    let t_end = std::env::var("BENCH_T_END").unwrap_or_else(|_| "0.6".into());
+    let ctx = gpu();
+    let threads = rayon::current_num_threads();
+    for (label, sets) in bench_cases() {
+        let mut sets: Vec<(&str, &str)> =
+            sets.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        sets.push(("simulation.t_end", &t_end));
+        let base = paper_with(&sets);
+        let grid = bench_grid(&base, points).expect("bench grid");
+        let mut rows = vec![bench_cpu(&grid, "FF", 1).expect("cpu 1")];
+        if threads > 1 {
+            rows.push(bench_cpu(&grid, "FF", threads).expect("cpu all"));
+        }
+        if let Some(ctx) = &ctx {
+            rows.push(bench_gpu(ctx, &grid, "FF").expect("gpu"));
+        }
+        for r in rows {
+            eprintln!(
+                "{label:14} {:40} {:>7} pts {:>8.2} s {:>10.1} sims/s {:>12.3e} steps*sims/s  failed {}",
+                r.backend, r.points, r.seconds, r.sims_per_s, r.steps_per_s, r.failed
+            );
+        }
+    }
+}
