@@ -2,12 +2,13 @@
 
 use clap::{Parser, Subcommand};
 use flexsweep::arm::{modes, Chain};
+use flexsweep::backend::gpu::GpuContext;
 use flexsweep::config::{parse_set, Config};
 use flexsweep::metrics::DomainMetric;
 use flexsweep::output;
 use flexsweep::simulate::{domain_of, parse_model, Scenario};
 use flexsweep::sweep::plan::Plan;
-use flexsweep::sweep::run::RunOptions;
+use flexsweep::sweep::run::{Engine, RunOptions};
 use flexsweep::sweep::{run_study, StudyOptions};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -42,6 +43,9 @@ enum Command {
         /// draw the paper's figures for this point (angles, errors, torques, deflections): .png or .svg
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// where to simulate; time series (--series, --plot) always come from the CPU
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: Backend,
     },
     /// Natural frequencies: each flexible link clamped-free, and the arm at q_start (joints locked and free).
     Modes {
@@ -71,9 +75,12 @@ enum Command {
         /// run shard K of N (0-based), e.g. 2/8; `sweep merge` combines the shard folders
         #[arg(long, value_name = "K/N")]
         shard: Option<String>,
-        /// points per durable chunk (the unit of resume); default ~256 simulations
+        /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (GPU)
         #[arg(long, hide = true)]
         chunk_points: Option<usize>,
+        /// where to simulate: auto (a hardware GPU if any, else CPU), gpu (any adapter), cpu
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: Backend,
         /// run grids larger than --max-points
         #[arg(long)]
         yes: bool,
@@ -118,11 +125,36 @@ enum Command {
         #[arg(long)]
         submit: bool,
     },
+    /// Simulations per second and RK4 steps x simulations per second, CPU (1 and all threads)
+    /// and GPU, for the paper arm (FF, 4 elements per link and 2 modes per link).
+    Bench {
+        /// where to run: auto (CPU, and the hardware GPU if any), gpu (CPU and any adapter), cpu
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: Backend,
+        /// grid sizes, comma-separated
+        #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000")]
+        points: Vec<usize>,
+        /// horizon of each simulation, s (default: the file's, 0.6 s for the paper)
+        #[arg(long)]
+        t_end: Option<f64>,
+        /// only the cases whose name contains this, e.g. "modes"
+        #[arg(long)]
+        case: Option<String>,
+        /// the scenario to vary (its vm is spread by +-1 %)
+        #[arg(long, default_value = "sweeps/paper.toml")]
+        file: PathBuf,
+    },
     /// Expand the grid and report its size and estimated cost; runs nothing.
     Validate {
         file: PathBuf,
         #[arg(long = "set", value_name = "PATH=VALUE")]
         sets: Vec<String>,
+        /// resolve every point of grids larger than --max-points too
+        #[arg(long)]
+        yes: bool,
+        /// above this many points, report the size only unless --yes is given
+        #[arg(long, default_value_t = 100_000)]
+        max_points: usize,
     },
     /// Redraw a heatmap from an existing results.csv.
     Plot {
@@ -147,6 +179,17 @@ enum Command {
         #[arg(short = 'o', long = "out")]
         out: PathBuf,
     },
+}
+
+/// Where simulations run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    /// a hardware GPU when there is one, else the CPU
+    Auto,
+    /// any GPU adapter, software ones (lavapipe) included; an error when there is none
+    Gpu,
+    /// the f64 CPU path on all cores
+    Cpu,
 }
 
 /// An error for the user: the message, and whether it was their input (exit 2) or a failure (1).
@@ -188,7 +231,8 @@ fn main() -> ExitCode {
             sets,
             series,
             plot,
-        } => run_simulate(&file, &models, &sets, series, plot),
+            backend,
+        } => run_simulate(&file, &models, &sets, series, plot, backend),
         Command::Modes { file, sets } => run_modes(&file, &sets),
         Command::Run {
             file,
@@ -199,9 +243,11 @@ fn main() -> ExitCode {
             resume,
             shard,
             chunk_points,
+            backend,
             yes,
             max_points,
         } => run_sweep(RunArgs {
+            backend,
             file,
             out,
             sets,
@@ -214,6 +260,13 @@ fn main() -> ExitCode {
             max_points,
         }),
         Command::Merge { shards, out, force } => run_merge(&shards, &out, force),
+        Command::Bench {
+            backend,
+            points,
+            t_end,
+            case,
+            file,
+        } => run_bench(backend, &points, t_end, case.as_deref(), &file),
         Command::Slurm {
             file,
             tasks,
@@ -223,20 +276,28 @@ fn main() -> ExitCode {
             out,
             job_name,
             submit,
-        } => run_slurm(flexsweep::sweep::slurm::SlurmOptions {
-            out_dir: out.unwrap_or_else(|| {
-                let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
-                PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
-            }),
-            study: file,
-            tasks,
-            partition,
-            time,
-            sweep_bin: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("sweep")),
-            cpus_per_task,
-            job_name,
-        }, submit),
-        Command::Validate { file, sets } => run_validate(&file, &sets),
+        } => run_slurm(
+            flexsweep::sweep::slurm::SlurmOptions {
+                out_dir: out.unwrap_or_else(|| {
+                    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
+                    PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
+                }),
+                study: file,
+                tasks,
+                partition,
+                time,
+                sweep_bin: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("sweep")),
+                cpus_per_task,
+                job_name,
+            },
+            submit,
+        ),
+        Command::Validate {
+            file,
+            sets,
+            yes,
+            max_points,
+        } => run_validate(&file, &sets, yes, max_points),
         Command::Plot {
             results,
             x,
@@ -272,6 +333,7 @@ fn run_simulate(
     sets: &[String],
     series: Option<PathBuf>,
     plot: Option<PathBuf>,
+    backend: Backend,
 ) -> Result<(), Failure> {
     let cfg = load(file, sets)?;
     if cfg.grid.is_some() {
@@ -287,11 +349,34 @@ fn run_simulate(
     for m in &models {
         parse_model(m, n).map_err(Failure::input)?;
     }
+    let record = series.is_some() || plot.is_some();
+    let gpu = if record {
+        if backend == Backend::Gpu {
+            eprintln!("note: time series come from the CPU path; simulating on the CPU");
+        }
+        None
+    } else {
+        gpu_context(backend)?
+    };
     let mut runs = Vec::with_capacity(models.len());
     for m in &models {
-        let run = scenario
-            .simulate(m, series.is_some() || plot.is_some())
-            .map_err(Failure::runtime)?;
+        let packed = gpu.as_ref().and_then(|ctx| {
+            flexsweep::backend::packed::pack(&scenario, m)
+                .ok()
+                .map(|p| (ctx, p))
+        });
+        let run = match packed {
+            Some((ctx, job)) => {
+                let mut results = ctx
+                    .run(std::slice::from_ref(&job))
+                    .map_err(Failure::runtime)?;
+                match results.pop() {
+                    Some(r) => r.to_model_run(&job),
+                    None => return Err(Failure::runtime("the GPU returned no result")),
+                }
+            }
+            None => scenario.simulate(m, record).map_err(Failure::runtime)?,
+        };
         runs.push(run);
     }
     print!("{}", output::metrics_table(&runs));
@@ -330,6 +415,7 @@ fn parse_sets(sets: &[String]) -> Result<Vec<(String, String)>, Failure> {
 }
 
 struct RunArgs {
+    backend: Backend,
     file: PathBuf,
     out: Option<PathBuf>,
     sets: Vec<String>,
@@ -340,6 +426,23 @@ struct RunArgs {
     chunk_points: Option<usize>,
     yes: bool,
     max_points: usize,
+}
+
+/// The GPU context the backend choice asks for: None for the CPU path.
+fn gpu_context(backend: Backend) -> Result<Option<GpuContext>, Failure> {
+    match backend {
+        Backend::Cpu => Ok(None),
+        Backend::Gpu => GpuContext::new(true)
+            .map(Some)
+            .map_err(|e| Failure::runtime(format!("--backend gpu: {e}"))),
+        Backend::Auto => match GpuContext::new(false) {
+            Ok(ctx) => Ok(Some(ctx)),
+            Err(e) => {
+                eprintln!("note: no hardware GPU ({e}); using the CPU path");
+                Ok(None)
+            }
+        },
+    }
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), Failure> {
@@ -394,6 +497,14 @@ fn run_sweep(a: RunArgs) -> Result<(), Failure> {
     }
     let shard = a.shard.as_deref().map(parse_shard).transpose()?;
     set_threads(a.threads)?;
+    let gpu = gpu_context(a.backend)?;
+    let engine = match &gpu {
+        Some(ctx) => Engine::Gpu {
+            ctx,
+            lost: std::sync::atomic::AtomicBool::new(false),
+        },
+        None => Engine::Cpu,
+    };
     let out_dir = a.out.unwrap_or_else(|| {
         let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
         PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
@@ -407,23 +518,26 @@ fn run_sweep(a: RunArgs) -> Result<(), Failure> {
         resume: a.resume,
         shard,
         run: RunOptions {
-            chunk_points: a
-                .chunk_points
-                .unwrap_or_else(|| RunOptions::default_chunk_points(plan.models.len())),
+            chunk_points: a.chunk_points.unwrap_or_else(|| match engine {
+                // a GPU wants thousands of simulations per dispatch
+                Engine::Gpu { .. } => (4096 / plan.models.len().max(1)).max(1),
+                Engine::Cpu => RunOptions::default_chunk_points(plan.models.len()),
+            }),
             progress: std::io::stderr().is_terminal(),
         },
     };
     eprintln!(
-        "{} points x {} models = {} simulations on {} threads (cpu){}",
+        "{} points x {} models = {} simulations on {} ({} CPU threads){}",
         plan.n_points(),
         plan.models.len(),
         plan.n_items(),
+        engine.describe(),
         rayon::current_num_threads(),
         shard
             .map(|(k, n)| format!(", shard {k}/{n}"))
             .unwrap_or_default()
     );
-    let report = run_study(&plan, &options).map_err(study_failure)?;
+    let report = run_study(&plan, &options, &engine).map_err(study_failure)?;
     if report.resumed_chunks > 0 {
         eprintln!(
             "resumed: {} chunks were already done",
@@ -473,14 +587,81 @@ fn run_slurm(opts: flexsweep::sweep::slurm::SlurmOptions, submit: bool) -> Resul
     Ok(())
 }
 
+fn run_bench(
+    backend: Backend,
+    points: &[usize],
+    t_end: Option<f64>,
+    case: Option<&str>,
+    file: &std::path::Path,
+) -> Result<(), Failure> {
+    use flexsweep::backend::{bench_cases, bench_cpu, bench_gpu, bench_grid};
+    let gpu = if backend == Backend::Cpu {
+        None
+    } else {
+        gpu_context(backend)?
+    };
+    let threads = rayon::current_num_threads();
+    println!(
+        "{:<44} {:<14} {:>7} {:>9} {:>11} {:>15} {:>7}",
+        "backend", "case", "points", "seconds", "sims/s", "steps x sims/s", "failed"
+    );
+    for (name, sets) in bench_cases() {
+        if case.is_some_and(|c| !name.contains(c)) {
+            continue;
+        }
+        let mut sets = sets;
+        if let Some(t) = t_end {
+            sets.push(("simulation.t_end".into(), t.to_string()));
+            sets.push(("trajectory.t_f".into(), t.max(0.6).to_string()));
+        }
+        let cfg = Config::load(file, &sets).map_err(Failure::input)?;
+        let base = Scenario::from_config(&cfg).map_err(Failure::input)?;
+        for (k, n) in points.iter().enumerate() {
+            let grid = bench_grid(&base, *n).map_err(Failure::input)?;
+            let mut rows = vec![];
+            // One thread only on the smallest grid: it is the per-core baseline.
+            if k == 0 && threads > 1 {
+                rows.push(bench_cpu(&grid, "FF", 1).map_err(Failure::runtime)?);
+            }
+            rows.push(bench_cpu(&grid, "FF", threads).map_err(Failure::runtime)?);
+            if let Some(ctx) = &gpu {
+                rows.push(bench_gpu(ctx, &grid, "FF").map_err(Failure::runtime)?);
+            }
+            for r in rows {
+                println!(
+                    "{:<44} {:<14} {:>7} {:>9.2} {:>11.2} {:>15.3e} {:>7}",
+                    r.backend, name, r.points, r.seconds, r.sims_per_s, r.steps_per_s, r.failed
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 fn run_merge(shards: &[PathBuf], out: &std::path::Path, force: bool) -> Result<(), Failure> {
     let report = flexsweep::sweep::merge(shards, out, force).map_err(study_failure)?;
     print_summary(&report, out);
     Ok(())
 }
 
-fn run_validate(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {
+fn run_validate(
+    file: &std::path::Path,
+    sets: &[String],
+    yes: bool,
+    max_points: usize,
+) -> Result<(), Failure> {
     let plan = Plan::load(file, &parse_sets(sets)?).map_err(Failure::input)?;
+    if plan.n_points() > max_points && !yes {
+        println!(
+            "{} points x {} models = {} simulations; more than --max-points {max_points}: \
+             points not resolved (pass --yes to check every point and estimate the cost)",
+            plan.n_points(),
+            plan.models.len(),
+            plan.n_items()
+        );
+        println!("axes: {}", plan.axis_names().join(", "));
+        return Ok(());
+    }
     let v = flexsweep::sweep::validate(&plan);
     println!(
         "{} points x {} models = {} simulations; {} invalid points; estimated {} RK4 steps in total",

@@ -56,7 +56,11 @@ fn simulate_paper_prints_every_model_the_domain_and_writes_the_series() {
     assert!(stderr.contains("[grid] table is ignored"), "{stderr}");
     let png = std::fs::read(&figure).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(png.len() > 20_000, "the figure has content: {} bytes", png.len());
+    assert!(
+        png.len() > 20_000,
+        "the figure has content: {} bytes",
+        png.len()
+    );
     // The series: exactly the columns, 601 samples (every 1 ms over 0.6 s) per model.
     let mut r = csv::Reader::from_path(&series).unwrap();
     let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();

@@ -247,3 +247,29 @@ fn sweep_plot_names_missing_columns_and_models() {
     assert_eq!(code, Some(0), "{err}");
     assert!(std::fs::metadata(&png).unwrap().len() > 1000);
 }
+
+#[test]
+fn validate_of_a_huge_grid_reports_its_size_without_resolving_it() {
+    let huge = |p: &str| {
+        format!(
+            "{}\n[grid]\n\"trajectory.vm\" = {{ from = 2.7, to = 5.2, steps = 1000000 }}\n\"arm.links.*.E\" = {{ from = 1e10, to = 1e12, steps = 1000000, log = true }}\n",
+            without_grid(p)
+        )
+    };
+    let paper =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/paper.toml")).unwrap();
+    let path = scratch().join("huge.toml");
+    std::fs::write(&path, huge(&paper)).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_sweep"))
+        .arg("validate")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        out.contains("1000000000000 points x 3 models = 3000000000000 simulations"),
+        "{out}"
+    );
+    assert!(out.contains("points not resolved"), "{out}");
+}

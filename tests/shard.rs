@@ -172,7 +172,9 @@ fn a_killed_run_resumes_to_the_same_files() {
     assert!(o.status.success());
     // Kill runs at several moments (SIGKILL: no chance to clean up), then resume each.
     let mut resumed_some = false;
-    for (i, delay_ms) in [150u64, 400, 800].iter().enumerate() {
+    // Kill at once, after 2 chunks, after 6 (of 12): found by polling the journal, so the
+    // moments do not depend on the machine's speed.
+    for (i, chunks) in [0usize, 2, 6].iter().enumerate() {
         let out = dir.join(format!("killed{i}"));
         let mut child = sweep_bin()
             .args([
@@ -187,7 +189,15 @@ fn a_killed_run_resumes_to_the_same_files() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(*delay_ms));
+        let journal = out.join(".partial").join("journal");
+        let t0 = std::time::Instant::now();
+        while *chunks > 0 && t0.elapsed() < std::time::Duration::from_secs(60) {
+            let done = std::fs::read_to_string(&journal).map_or(0, |j| j.matches("done ").count());
+            if done >= *chunks || child.try_wait().ok().flatten().is_some() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
         let _ = child.kill();
         let _ = child.wait();
         // Without --resume the folder is refused.
@@ -231,7 +241,7 @@ fn a_killed_run_resumes_to_the_same_files() {
             let b = std::fs::read(out.join(name)).unwrap();
             assert!(
                 a == b,
-                "kill after {delay_ms} ms: {name} differs after resume"
+                "kill after {chunks} chunks: {name} differs after resume"
             );
         }
         assert!(!out.join(".partial").exists());

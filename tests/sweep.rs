@@ -316,3 +316,73 @@ fn the_domain_rule_on_constructed_cases() {
     assert_eq!(d.domain, Domain::Flexible);
     assert_eq!((d.e_rr, d.e_rf, d.e_ff), (1.0, 19.9, 20.0));
 }
+
+/// Whether a GPU adapter exists; without one the GPU test is skipped, unless CI demands it.
+fn gpu_or_skip() -> bool {
+    if flexsweep::backend::gpu::GpuContext::new(true).is_ok() {
+        return true;
+    }
+    if std::env::var("SWEEP_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+        panic!("SWEEP_REQUIRE_GPU=1 but there is no GPU adapter (install mesa-vulkan-drivers, set WGPU_BACKEND=vulkan)");
+    }
+    println!("skipped: no GPU adapter");
+    false
+}
+
+#[test]
+fn sweep_run_on_the_gpu_agrees_with_the_cpu_within_the_stated_tolerances() {
+    if !gpu_or_skip() {
+        return;
+    }
+    let dir = scratch("sweep_gpu");
+    let paper = std::fs::read_to_string("sweeps/paper.toml").unwrap();
+    let body =
+        paper[..paper.find("\n[grid]").unwrap()].replace("elements = 4", "elements = 4\nmodes = 1");
+    let study = dir.join("g.toml");
+    std::fs::write(&study, format!("{body}\n[grid]\n\"trajectory.vm\" = [2.0, 4.0841]\n\"arm.links.*.E\" = [2.0e11, 2.0e12]\n")).unwrap();
+    let run = |backend: &str| {
+        let out = dir.join(backend);
+        let o = sweep(&[
+            "run",
+            study.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            backend,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (cpu, gpu) = (run("cpu"), run("gpu"));
+    let manifest = std::fs::read_to_string(gpu.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"backend\": \"gpu: "), "{manifest}");
+    let (a, b) = (
+        read_rows(&cpu.join("results.csv")),
+        read_rows(&gpu.join("results.csv")),
+    );
+    assert_eq!(a.len(), b.len());
+    let mut compared = 0;
+    for (c, g) in a.iter().zip(&b) {
+        for key in ["point", "model", "valid", "diverged", "steps"] {
+            assert_eq!(c[key], g[key], "{key}");
+        }
+        for (metric, abs, rel) in flexsweep::backend::gpu::TOLERANCES {
+            for (col, cv) in c
+                .iter()
+                .filter(|(k, _)| k.as_str() == *metric || k.starts_with(&format!("{metric}_")))
+            {
+                let (Ok(x), Ok(y)) = (cv.parse::<f64>(), g[col].parse::<f64>()) else {
+                    assert_eq!(*cv, g[col], "{col}");
+                    continue;
+                };
+                assert!(
+                    (x - y).abs() <= abs + rel * x.abs(),
+                    "{} {col}: cpu {x} gpu {y}",
+                    c["model"]
+                );
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 100, "{compared} values compared");
+}

@@ -483,7 +483,14 @@ pub fn boundary_curves(plan: &Plan, crossings: &[Crossing]) -> Vec<Curve> {
 fn axis_scale(plan: &Plan, k: usize) -> (bool, String) {
     let a = &plan.grid.axes[k];
     let log = a.range.as_ref().is_some_and(|r| r.log);
-    (log, if log { format!("log10 {}", a.name) } else { a.name.clone() })
+    (
+        log,
+        if log {
+            format!("log10 {}", a.name)
+        } else {
+            a.name.clone()
+        },
+    )
 }
 
 /// Axis values as drawn: log10 of a log-spaced axis, so its cells are even.

@@ -138,9 +138,14 @@ const PARTIAL: &str = ".partial";
 
 /// The journal of a run in progress: its first line names the config and the chunking, each
 /// further line a chunk whose rows are on disk.
-fn journal_header(hash: &str, points: &std::ops::Range<usize>, chunk_points: usize) -> String {
+fn journal_header(
+    hash: &str,
+    points: &std::ops::Range<usize>,
+    chunk_points: usize,
+    engine: &str,
+) -> String {
     format!(
-        "flexsweep journal v1 config {hash} points {}..{} chunk_points {chunk_points}",
+        "flexsweep journal v1 config {hash} points {}..{} chunk_points {chunk_points} backend {engine}",
         points.start, points.end
     )
 }
@@ -148,7 +153,11 @@ fn journal_header(hash: &str, points: &std::ops::Range<usize>, chunk_points: usi
 /// Run the plan's points (or one shard of them) into `options.out_dir`: results.csv,
 /// domains.csv, boundaries.csv, heatmaps, domain map and manifest.json. Rows are written
 /// durably chunk by chunk with a journal, so `resume` after a crash does only what is missing.
-pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, StudyRunError> {
+pub fn run_study(
+    plan: &Plan,
+    options: &StudyOptions,
+    engine: &run::Engine,
+) -> Result<StudyReport, StudyRunError> {
     let dir = &options.out_dir;
     let partial = dir.join(PARTIAL);
     let journal_path = partial.join("journal");
@@ -173,7 +182,7 @@ pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, Stu
     let points: Vec<usize> = range.clone().collect();
     let (_, hash) = resolved_config(plan);
     let chunk_points = options.run.chunk_points.max(1);
-    let header = journal_header(&hash, &range, chunk_points);
+    let header = journal_header(&hash, &range, chunk_points, &engine.describe());
     let mut done = std::collections::BTreeSet::new();
     if options.resume && !journal_path.exists() && dir.join("results.csv").exists() {
         // A finished run: nothing is missing; redraw what is derived from its rows.
@@ -256,6 +265,7 @@ pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, Stu
         plan,
         &points,
         &options.run,
+        engine,
         &|c| done.contains(&c),
         &mut |chunk| {
             study::write_chunk(plan, &partial, chunk).map_err(std::io::Error::other)?;
@@ -306,7 +316,7 @@ pub fn run_study(plan: &Plan, options: &StudyOptions) -> Result<StudyReport, Stu
     if shard.is_none() {
         finish_pictures(plan, dir, &mut report)?;
     }
-    write_manifest(plan, &report, "cpu", shard, dir)?;
+    write_manifest(plan, &report, &engine.describe(), shard, dir)?;
     let _ = std::fs::remove_dir_all(&partial);
     Ok(report)
 }
@@ -567,36 +577,43 @@ pub struct Validation {
     pub examples: Vec<(usize, String)>,
 }
 
-/// Expand the grid and resolve every point without simulating.
+/// Expand the grid and resolve every point without simulating, a block of points at a time
+/// (memory stays flat however large the grid).
 pub fn validate(plan: &Plan) -> Validation {
     use rayon::prelude::*;
-    let per_point: Vec<(Option<String>, u64)> = (0..plan.n_points())
-        .into_par_iter()
-        .map(|p| match plan.setup(p).scenario {
-            Err(reason) => (Some(reason), 0),
-            Ok(s) => {
-                let steps = plan
-                    .models
-                    .iter()
-                    .map(|m| plan.estimate_steps(&s, m).unwrap_or(0))
-                    .sum();
-                (None, steps)
-            }
-        })
-        .collect();
     let mut v = Validation {
         points: plan.n_points(),
         simulations: plan.n_items(),
         ..Default::default()
     };
-    for (p, (reason, steps)) in per_point.into_iter().enumerate() {
-        v.steps += steps;
-        if let Some(r) = reason {
-            v.invalid_points += 1;
-            if v.examples.len() < 5 {
-                v.examples.push((p, r));
+    let block = 1 << 16;
+    let mut start = 0;
+    while start < plan.n_points() {
+        let end = (start + block).min(plan.n_points());
+        let per_point: Vec<(Option<String>, u64)> = (start..end)
+            .into_par_iter()
+            .map(|p| match plan.setup(p).scenario {
+                Err(reason) => (Some(reason), 0),
+                Ok(s) => {
+                    let steps = plan
+                        .models
+                        .iter()
+                        .map(|m| plan.estimate_steps(&s, m).unwrap_or(0))
+                        .sum();
+                    (None, steps)
+                }
+            })
+            .collect();
+        for (k, (reason, steps)) in per_point.into_iter().enumerate() {
+            v.steps += steps;
+            if let Some(r) = reason {
+                v.invalid_points += 1;
+                if v.examples.len() < 5 {
+                    v.examples.push((start + k, r));
+                }
             }
         }
+        start = end;
     }
     v
 }

@@ -55,26 +55,38 @@ pub struct Counts {
     pub sim_s: f64,
 }
 
-/// Run one item: set up its point, simulate its model.
+/// Run one item on the CPU: simulate its point's model.
 pub fn run_item(plan: &Plan, setup: &PointSetup, point: usize, model: usize) -> ItemResult {
-    let mut r = ItemResult {
-        point,
-        model,
-        status: Status::Completed,
-        metrics: None,
-        stats: RunStats::default(),
-        sim_s: 0.0,
-    };
     let scenario = match &setup.scenario {
         Ok(s) => s,
-        Err(reason) => {
-            r.status = Status::Invalid(reason.clone());
-            return r;
-        }
+        Err(reason) => return invalid_item(point, model, reason.clone()),
     };
     let start = std::time::Instant::now();
     let run = scenario.simulate(&plan.models[model], false);
-    r.sim_s = start.elapsed().as_secs_f64();
+    item_from_run(point, model, run, start.elapsed().as_secs_f64())
+}
+
+fn invalid_item(point: usize, model: usize, reason: String) -> ItemResult {
+    ItemResult {
+        point,
+        model,
+        status: Status::Invalid(reason),
+        metrics: None,
+        stats: RunStats::default(),
+        sim_s: 0.0,
+    }
+}
+
+/// The row of a finished simulation, from whichever backend ran it.
+pub fn item_from_run(
+    point: usize,
+    model: usize,
+    run: Result<crate::simulate::ModelRun, crate::simulate::SimError>,
+    sim_s: f64,
+) -> ItemResult {
+    let mut r = invalid_item(point, model, String::new());
+    r.status = Status::Completed;
+    r.sim_s = sim_s;
     match run {
         Ok(run) => {
             r.stats = run.stats;
@@ -86,6 +98,103 @@ pub fn run_item(plan: &Plan, setup: &PointSetup, point: usize, model: usize) -> 
         Err(e) => r.status = Status::Invalid(e.to_string()),
     }
     r
+}
+
+/// Where the simulations of a sweep run.
+pub enum Engine<'a> {
+    /// every item on the CPU path (f64, rayon)
+    Cpu,
+    /// items the kernel supports on the GPU (f32), the others on the CPU; after a device loss
+    /// everything left runs on the CPU
+    Gpu {
+        ctx: &'a crate::backend::gpu::GpuContext,
+        lost: std::sync::atomic::AtomicBool,
+    },
+}
+
+impl Engine<'_> {
+    /// For the manifest and the journal: `cpu`, or `gpu: <adapter> (<api>, <driver>)`.
+    pub fn describe(&self) -> String {
+        match self {
+            Engine::Cpu => "cpu".into(),
+            Engine::Gpu { ctx, .. } => {
+                let a = ctx.adapter_summary();
+                format!(
+                    "gpu: {} ({}, {}, {})",
+                    a.name, a.backend, a.driver, a.device_type
+                )
+            }
+        }
+    }
+}
+
+/// Run every model of the chunk's points on `engine`; results point-major, in item order.
+fn run_items(
+    plan: &Plan,
+    setups: &[PointSetup],
+    batch: &[usize],
+    engine: &Engine,
+    bar: &indicatif::ProgressBar,
+) -> Vec<ItemResult> {
+    use std::sync::atomic::Ordering;
+    let n_models = plan.models.len();
+    let items: Vec<(usize, usize)> = (0..batch.len())
+        .flat_map(|b| (0..n_models).map(move |m| (b, m)))
+        .collect();
+    let cpu = |(b, m): (usize, usize)| {
+        let r = run_item(plan, &setups[b], batch[b], m);
+        bar.inc(1);
+        r
+    };
+    let (ctx, lost) = match engine {
+        Engine::Cpu => return items.par_iter().map(|i| cpu(*i)).collect(),
+        Engine::Gpu { ctx, lost } => (ctx, lost),
+    };
+    let mut out: Vec<Option<ItemResult>> = (0..items.len()).map(|_| None).collect();
+    if !lost.load(Ordering::Relaxed) {
+        let packed: Vec<Option<crate::backend::packed::Packed>> = items
+            .par_iter()
+            .map(|(b, m)| {
+                let s = setups[*b].scenario.as_ref().ok()?;
+                crate::backend::packed::pack(s, &plan.models[*m]).ok()
+            })
+            .collect();
+        let mut index = vec![];
+        let mut jobs = vec![];
+        for (i, p) in packed.into_iter().enumerate() {
+            if let Some(p) = p {
+                index.push(i);
+                jobs.push(p);
+            }
+        }
+        if !jobs.is_empty() {
+            let start = std::time::Instant::now();
+            let (results, error) = ctx.run_partial(&jobs);
+            let each = start.elapsed().as_secs_f64() / jobs.len() as f64;
+            for (k, r) in results.iter().enumerate() {
+                let (b, m) = items[index[k]];
+                out[index[k]] = Some(item_from_run(
+                    batch[b],
+                    m,
+                    Ok(r.to_model_run(&jobs[k])),
+                    each,
+                ));
+                bar.inc(1);
+            }
+            if let Some(e) = error {
+                eprintln!("warning: the GPU failed ({e}); the rest of the sweep runs on the CPU");
+                lost.store(true, Ordering::Relaxed);
+            }
+        }
+    }
+    let rest: Vec<usize> = (0..items.len()).filter(|i| out[*i].is_none()).collect();
+    let done: Vec<ItemResult> = rest.par_iter().map(|i| cpu(items[*i])).collect();
+    for (i, r) in rest.into_iter().zip(done) {
+        out[i] = Some(r);
+    }
+    out.into_iter()
+        .map(|r| r.expect("every item ran on one backend"))
+        .collect()
 }
 
 /// The domain decision of a point from its items (`results` holds every model of the point).
@@ -269,6 +378,7 @@ pub fn execute(
     plan: &Plan,
     points: &[usize],
     options: &RunOptions,
+    engine: &Engine,
     done: &dyn Fn(usize) -> bool,
     on_chunk: &mut dyn FnMut(&Chunk) -> std::io::Result<()>,
 ) -> std::io::Result<Counts> {
@@ -297,17 +407,7 @@ pub fn execute(
             continue;
         }
         let setups: Vec<PointSetup> = batch.par_iter().map(|p| plan.setup(*p)).collect();
-        let items: Vec<(usize, usize)> = (0..batch.len())
-            .flat_map(|b| (0..n_models).map(move |m| (b, m)))
-            .collect();
-        let results: Vec<ItemResult> = items
-            .par_iter()
-            .map(|(b, m)| {
-                let r = run_item(plan, &setups[*b], batch[*b], *m);
-                bar.inc(1);
-                r
-            })
-            .collect();
+        let results = run_items(plan, &setups, batch, engine, &bar);
         let domains: Vec<PointDomain> = results
             .chunks(n_models)
             .map(|rs| point_domain(plan, rs))
