@@ -273,3 +273,46 @@ fn validate_of_a_huge_grid_reports_its_size_without_resolving_it() {
     );
     assert!(out.contains("points not resolved"), "{out}");
 }
+
+#[test]
+fn backend_gpu_without_an_adapter_is_a_clear_error_not_a_panic() {
+    // DX12 does not exist on Linux: wgpu finds no adapter at all.
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_sweep"))
+        .args([
+            "simulate",
+            "sweeps/paper.toml",
+            "--model",
+            "RR",
+            "--backend",
+            "gpu",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("WGPU_BACKEND", "dx12")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--backend gpu: no GPU adapter found") && err.contains("--backend cpu"),
+        "{err}"
+    );
+    // auto falls back to the CPU and says so.
+    let o = Command::new(env!("CARGO_BIN_EXE_sweep"))
+        .args([
+            "simulate",
+            "sweeps/paper.toml",
+            "--model",
+            "RR",
+            "--backend",
+            "auto",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("WGPU_BACKEND", "dx12")
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("using the CPU path"));
+}
