@@ -300,8 +300,8 @@ fn merge_tol(t: f64) -> f64 {
 }
 
 /// [t0, interior stops.., t_end], strictly increasing, with t0 and t_end exact; just [t0] when t0 == t_end.
-/// Assumes `validate` passed.
-fn stop_grid(t0: f64, t_end: f64, stops: &[f64]) -> Vec<f64> {
+/// Assumes `validate` passed. Public so that the GPU packer lays out the very same step grid.
+pub fn stop_grid(t0: f64, t_end: f64, stops: &[f64]) -> Vec<f64> {
     let mut grid = Vec::with_capacity(stops.len() + 2);
     grid.push(t0);
     if t_end == t0 {
@@ -328,7 +328,8 @@ fn stop_grid(t0: f64, t_end: f64, stops: &[f64]) -> Vec<f64> {
 }
 
 /// Equal RK4 steps for one interval between stops: ceil(len/dt), at least 1, with relative slack for rounding.
-fn rk4_substeps(len: f64, dt: f64) -> usize {
+/// Public: the GPU packer builds the very same step grid.
+pub fn rk4_substeps(len: f64, dt: f64) -> usize {
     let r = len / dt;
     // Float-to-int `as` saturates, which is what a cost estimate wants for absurd ratios.
     ((r * (1.0 - RK4_COUNT_REL_TOL)).ceil() as usize).max(1)

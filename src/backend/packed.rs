@@ -570,20 +570,15 @@ pub struct Segment {
     pub piece: u32,
 }
 
-/// Stops closer than this (relative) are one stop (as in `integrate.rs`).
-const STOP_MERGE_REL: f64 = 1e-12;
-/// Slack in `ceil(len / dt)` (as in `integrate.rs`).
-const RK4_COUNT_REL_TOL: f64 = 1e-9;
-
 /// The CPU path's RK4 grid for this scenario and step, as merged segments plus the sentinel.
 pub fn schedule(scenario: &Scenario, dt: f64, profile: u32) -> Vec<Segment> {
     let t_end = scenario.t_end;
     let t_f = scenario.trajectory.t_f().min(t_end);
-    let grid = stop_grid(0.0, t_end, &scenario.stops());
+    let grid = crate::integrate::stop_grid(0.0, t_end, &scenario.stops());
     let mut out: Vec<Segment> = Vec::new();
     for w in grid.windows(2) {
         let (a, b) = (w[0], w[1]);
-        let n = ((((b - a) / dt) * (1.0 - RK4_COUNT_REL_TOL)).ceil() as usize).max(1);
+        let n = crate::integrate::rk4_substeps(b - a, dt);
         let h = (b - a) / n as f64;
         let piece = piece_word(scenario, profile, 0.5 * (a + b));
         if let Some(last) = out.last_mut() {
@@ -614,32 +609,6 @@ pub fn schedule(scenario: &Scenario, dt: f64, profile: u32) -> Vec<Segment> {
         piece: piece_word(scenario, profile, t_end),
     });
     out
-}
-
-/// `[t0, interior stops.., t_end]` exactly as `integrate::stop_grid` builds it.
-fn stop_grid(t0: f64, t_end: f64, stops: &[f64]) -> Vec<f64> {
-    let tol = |t: f64| STOP_MERGE_REL * (1.0 + t.abs());
-    let mut grid = vec![t0];
-    if t_end == t0 {
-        return grid;
-    }
-    grid.extend(
-        stops
-            .iter()
-            .copied()
-            .filter(|&s| s - t0 > tol(t0) && t_end - s > tol(t_end)),
-    );
-    grid[1..].sort_by(f64::total_cmp);
-    let mut kept = 1;
-    for i in 1..grid.len() {
-        if grid[i] - grid[kept - 1] > tol(grid[kept - 1]) {
-            grid[kept] = grid[i];
-            kept += 1;
-        }
-    }
-    grid.truncate(kept);
-    grid.push(t_end);
-    grid
 }
 
 /// The trajectory piece of every joint at time `t` seen from later times (the CPU's
