@@ -278,10 +278,7 @@ fn main() -> ExitCode {
             submit,
         } => run_slurm(
             flexsweep::sweep::slurm::SlurmOptions {
-                out_dir: out.unwrap_or_else(|| {
-                    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
-                    PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
-                }),
+                out_dir: out.unwrap_or_else(|| default_out(&file)),
                 study: file,
                 tasks,
                 partition,
@@ -428,6 +425,12 @@ struct RunArgs {
     max_points: usize,
 }
 
+/// `results/<file stem>`: where a study's files go unless `--out` says otherwise.
+fn default_out(file: &std::path::Path) -> PathBuf {
+    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
+    PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
+}
+
 /// The GPU context the backend choice asks for: None for the CPU path.
 fn gpu_context(backend: Backend) -> Result<Option<GpuContext>, Failure> {
     match backend {
@@ -505,10 +508,7 @@ fn run_sweep(a: RunArgs) -> Result<(), Failure> {
         },
         None => Engine::Cpu,
     };
-    let out_dir = a.out.unwrap_or_else(|| {
-        let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned());
-        PathBuf::from("results").join(stem.unwrap_or_else(|| "sweep".into()))
-    });
+    let out_dir = a.out.unwrap_or_else(|| default_out(file));
     if let Some(0) = a.chunk_points {
         return Err(Failure::input("--chunk-points must be at least 1"));
     }
