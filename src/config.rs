@@ -714,18 +714,24 @@ fn inconsistent(path: KeyPath, message: impl Into<String>) -> ConfigError {
 // Loading
 // ---------------------------------------------------------------------------------------------
 
+/// A study file's text and the folder its relative paths start from.
+pub fn read_study(path: &Path) -> Result<(String, PathBuf), ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let base_dir = match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    Ok((text, base_dir))
+}
+
 impl Config {
     /// Read, apply overrides, deserialize, validate. `sets` are ("dotted.path", "value") pairs,
     /// applied in order. Relative paths in the file are taken from the file's directory.
     pub fn load(path: &Path, sets: &[(String, String)]) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let base_dir = match path.parent() {
-            Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
+        let (text, base_dir) = read_study(path)?;
         Config::from_toml_str(&text, &path.display().to_string(), &base_dir, sets)
     }
 

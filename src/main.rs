@@ -54,40 +54,7 @@ enum Command {
         sets: Vec<String>,
     },
     /// Run every point of the file's [grid] for every model; write results, domains, pictures.
-    Run {
-        /// study TOML with a [grid] table (see sweeps/)
-        file: PathBuf,
-        /// output folder (default: results/<file stem>)
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// override a scalar of the file by its dotted path (applied before the grid)
-        #[arg(long = "set", value_name = "PATH=VALUE")]
-        sets: Vec<String>,
-        /// worker threads (default: all cores)
-        #[arg(long)]
-        threads: Option<usize>,
-        /// replace results already in the output folder
-        #[arg(long)]
-        force: bool,
-        /// continue an interrupted run in the output folder: only the missing work is done
-        #[arg(long, conflicts_with = "force")]
-        resume: bool,
-        /// run shard K of N (0-based), e.g. 2/8; `sweep merge` combines the shard folders
-        #[arg(long, value_name = "K/N")]
-        shard: Option<String>,
-        /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (GPU)
-        #[arg(long, hide = true)]
-        chunk_points: Option<usize>,
-        /// where to simulate: auto (a hardware GPU if any, else CPU), gpu (any adapter), cpu
-        #[arg(long, value_enum, default_value = "auto")]
-        backend: Backend,
-        /// run grids larger than --max-points
-        #[arg(long)]
-        yes: bool,
-        /// refuse larger grids unless --yes is given
-        #[arg(long, default_value_t = 100_000)]
-        max_points: usize,
-    },
+    Run(RunArgs),
     /// Merge the folders of `sweep run --shard K/N` into the files of one unsharded run.
     Merge {
         /// shard folders, all N of them
@@ -205,6 +172,13 @@ impl Failure {
             bad_input: true,
         }
     }
+    /// The user's input or a failure, as the error itself says.
+    fn of(message: impl std::fmt::Display, bad_input: bool) -> Self {
+        Failure {
+            message: message.to_string(),
+            bad_input,
+        }
+    }
     fn runtime(message: impl std::fmt::Display) -> Self {
         Failure {
             message: message.to_string(),
@@ -214,12 +188,7 @@ impl Failure {
 }
 
 fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> {
-    let sets = sets
-        .iter()
-        .map(|s| parse_set(s))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(Failure::input)?;
-    Config::load(file, &sets).map_err(Failure::input)
+    Config::load(file, &parse_sets(sets)?).map_err(Failure::input)
 }
 
 fn main() -> ExitCode {
@@ -234,31 +203,7 @@ fn main() -> ExitCode {
             backend,
         } => run_simulate(&file, &models, &sets, series, plot, backend),
         Command::Modes { file, sets } => run_modes(&file, &sets),
-        Command::Run {
-            file,
-            out,
-            sets,
-            threads,
-            force,
-            resume,
-            shard,
-            chunk_points,
-            backend,
-            yes,
-            max_points,
-        } => run_sweep(RunArgs {
-            backend,
-            file,
-            out,
-            sets,
-            threads,
-            force,
-            resume,
-            shard,
-            chunk_points,
-            yes,
-            max_points,
-        }),
+        Command::Run(args) => run_sweep(args),
         Command::Merge { shards, out, force } => run_merge(&shards, &out, force),
         Command::Bench {
             backend,
@@ -307,11 +252,8 @@ fn main() -> ExitCode {
             &results, &x, &y, &metric, &model, &reduce, &out,
         )
         .map_err(|e| {
-            if e.is_bad_input() {
-                Failure::input(e)
-            } else {
-                Failure::runtime(e)
-            }
+            let bad = e.is_bad_input();
+            Failure::of(e, bad)
         })
         .map(|()| eprintln!("heatmap written to {}", out.display())),
     };
@@ -411,17 +353,40 @@ fn parse_sets(sets: &[String]) -> Result<Vec<(String, String)>, Failure> {
         .map_err(Failure::input)
 }
 
+/// The arguments of `sweep run`.
+#[derive(clap::Args)]
 struct RunArgs {
-    backend: Backend,
+    /// study TOML with a [grid] table (see sweeps/)
     file: PathBuf,
+    /// output folder (default: results/<file stem>)
+    #[arg(long)]
     out: Option<PathBuf>,
+    /// override a scalar of the file by its dotted path (applied before the grid)
+    #[arg(long = "set", value_name = "PATH=VALUE")]
     sets: Vec<String>,
+    /// worker threads (default: all cores)
+    #[arg(long)]
     threads: Option<usize>,
+    /// replace results already in the output folder
+    #[arg(long)]
     force: bool,
+    /// continue an interrupted run in the output folder: only the missing work is done
+    #[arg(long, conflicts_with = "force")]
     resume: bool,
+    /// run shard K of N (0-based), e.g. 2/8; `sweep merge` combines the shard folders
+    #[arg(long, value_name = "K/N")]
     shard: Option<String>,
+    /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (GPU)
+    #[arg(long, hide = true)]
     chunk_points: Option<usize>,
+    /// where to simulate: auto (a hardware GPU if any, else CPU), gpu (any adapter), cpu
+    #[arg(long, value_enum, default_value = "auto")]
+    backend: Backend,
+    /// run grids larger than --max-points
+    #[arg(long)]
     yes: bool,
+    /// refuse larger grids unless --yes is given
+    #[arg(long, default_value_t = 100_000)]
     max_points: usize,
 }
 
@@ -466,11 +431,8 @@ fn parse_shard(s: &str) -> Result<(usize, usize), Failure> {
 }
 
 fn study_failure(e: flexsweep::sweep::StudyRunError) -> Failure {
-    if e.is_bad_input() {
-        Failure::input(e)
-    } else {
-        Failure::runtime(e)
-    }
+    let bad = e.is_bad_input();
+    Failure::of(e, bad)
 }
 
 fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
@@ -573,11 +535,8 @@ fn run_slurm(opts: flexsweep::sweep::slurm::SlurmOptions, submit: bool) -> Resul
     // The study must plan before any job is written.
     Plan::load(&opts.study, &[]).map_err(Failure::input)?;
     let s = flexsweep::sweep::slurm::write_and_submit(&opts, submit).map_err(|e| {
-        if e.is_bad_input() {
-            Failure::input(e)
-        } else {
-            Failure::runtime(e)
-        }
+        let bad = e.is_bad_input();
+        Failure::of(e, bad)
     })?;
     println!("array script: {}", s.array_script.display());
     println!("merge script: {}", s.merge_script.display());

@@ -28,7 +28,7 @@ fn shards_cover_every_point_once_and_balance_cost() {
         let mut seen = vec![0; plan.n_points()];
         let mut next = 0;
         for k in 0..n {
-            let r = shard_range(&plan, &costs, k, n);
+            let r = shard_range(&costs, k, n);
             assert!(
                 r.start == next || r.is_empty(),
                 "n {n} k {k}: {r:?} after {next}"

@@ -136,6 +136,43 @@ pub fn concatenate(
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
+/// The values that fall in one heatmap cell, combined as they arrive.
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    sum: f64,
+    count: u32,
+    max: f64,
+    min: f64,
+}
+
+impl Cell {
+    const EMPTY: Cell = Cell {
+        sum: 0.0,
+        count: 0,
+        max: f64::NEG_INFINITY,
+        min: f64::INFINITY,
+    };
+
+    fn add(&mut self, v: f64) {
+        self.sum += v;
+        self.count += 1;
+        self.max = self.max.max(v);
+        self.min = self.min.min(v);
+    }
+
+    /// The cell's value; NaN (drawn grey) when nothing fell in it.
+    fn value(&self, reduce: Reduce) -> f64 {
+        if self.count == 0 {
+            return f64::NAN;
+        }
+        match reduce {
+            Reduce::Max => self.max,
+            Reduce::Min => self.min,
+            Reduce::Mean => self.sum / self.count as f64,
+        }
+    }
+}
+
 /// What the pictures, boundaries and the paper table need, read back from the final CSVs, so a
 /// run, a resumed run and a merge of shards all draw from the same numbers.
 pub struct FinishedStudy {
@@ -216,17 +253,14 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
             .collect()
     };
     let (c_pct, c_paper) = (per("err_pct")?, per("paper_err")?);
-    let mut sum: Vec<Vec<f64>> = vec![];
-    let mut count: Vec<Vec<u32>> = vec![];
-    let mut max: Vec<Vec<f64>> = vec![];
-    let mut min: Vec<Vec<f64>> = vec![];
-    for hm in &plan.heatmaps {
-        let cells = plan.grid.axes[hm.x_axis].values.len() * plan.grid.axes[hm.y_axis].values.len();
-        sum.push(vec![0.0; cells]);
-        count.push(vec![0; cells]);
-        max.push(vec![f64::NEG_INFINITY; cells]);
-        min.push(vec![f64::INFINITY; cells]);
-    }
+    let mut cells: Vec<Vec<Cell>> = plan
+        .heatmaps
+        .iter()
+        .map(|hm| {
+            let n = plan.grid.axes[hm.x_axis].values.len() * plan.grid.axes[hm.y_axis].values.len();
+            vec![Cell::EMPTY; n]
+        })
+        .collect();
     let wanted = crate::simulate::domain_models(n);
     let small = plan.n_points() <= 50;
     // per point: RF's and FF's (err_pct, paper_err) per joint
@@ -259,10 +293,7 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
                 };
                 let nx = plan.grid.axes[hm.x_axis].values.len();
                 let i = coords[hm.y_axis] * nx + coords[hm.x_axis];
-                sum[k][i] += v;
-                count[k][i] += 1;
-                max[k][i] = max[k][i].max(v);
-                min[k][i] = min[k][i].min(v);
+                cells[k][i].add(v);
             }
         }
         if small {
@@ -286,25 +317,13 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
     let heatmap_cells = plan
         .heatmaps
         .iter()
-        .enumerate()
-        .map(|(k, hm)| {
+        .zip(&cells)
+        .map(|(hm, cells)| {
             let reduce = match hm.slice {
                 Slice::Reduce(r) => r,
                 Slice::At(_) => Reduce::Max,
             };
-            (0..sum[k].len())
-                .map(|i| {
-                    if count[k][i] == 0 {
-                        f64::NAN
-                    } else {
-                        match reduce {
-                            Reduce::Max => max[k][i],
-                            Reduce::Min => min[k][i],
-                            Reduce::Mean => sum[k][i] / count[k][i] as f64,
-                        }
-                    }
-                })
-                .collect()
+            cells.iter().map(|c| c.value(reduce)).collect()
         })
         .collect();
     let comparison = rf_ff
@@ -711,30 +730,17 @@ pub fn redraw_heatmap(
         v
     };
     let (xs, ys) = (distinct(0), distinct(1));
-    let mut acc: Vec<Vec<Vec<f64>>> = vec![vec![vec![]; xs.len()]; ys.len()];
+    let mut acc = vec![vec![Cell::EMPTY; xs.len()]; ys.len()];
     for (vx, vy, v) in &cells {
         let ix = xs.iter().position(|a| a == vx).unwrap_or(0);
         let iy = ys.iter().position(|a| a == vy).unwrap_or(0);
         if v.is_finite() {
-            acc[iy][ix].push(*v);
+            acc[iy][ix].add(*v);
         }
     }
     let z = acc
         .iter()
-        .map(|row| {
-            row.iter()
-                .map(|vals| {
-                    if vals.is_empty() {
-                        return f64::NAN;
-                    }
-                    match reduce {
-                        Reduce::Max => vals.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                        Reduce::Min => vals.iter().copied().fold(f64::INFINITY, f64::min),
-                        Reduce::Mean => vals.iter().sum::<f64>() / vals.len() as f64,
-                    }
-                })
-                .collect()
-        })
+        .map(|row| row.iter().map(|c| c.value(reduce)).collect())
         .collect();
     let map = plot::Heatmap {
         x_name: x.into(),

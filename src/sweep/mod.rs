@@ -92,8 +92,7 @@ pub fn resolved_config(plan: &Plan) -> (serde_json::Value, String) {
 /// Shard `k` of `n`: a contiguous range of points whose estimated cost (RK4 steps over all
 /// models; at least 1 per point) is about `1/n` of the total. Every shard computes the same
 /// partition, so the `n` ranges cover every point exactly once.
-pub fn shard_range(plan: &Plan, costs: &[u64], k: usize, n: usize) -> std::ops::Range<usize> {
-    let _ = plan;
+pub fn shard_range(costs: &[u64], k: usize, n: usize) -> std::ops::Range<usize> {
     let total: u128 = costs.iter().map(|c| (*c).max(1) as u128).sum();
     let mut before: u128 = 0;
     let mut start = None;
@@ -176,7 +175,7 @@ pub fn run_study(
                     message: "K must be in 0..N".into(),
                 });
             }
-            shard_range(plan, &point_costs(plan), k, n)
+            shard_range(&point_costs(plan), k, n)
         }
     };
     let points: Vec<usize> = range.clone().collect();

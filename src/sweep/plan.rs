@@ -136,14 +136,7 @@ pub struct Plan {
 impl Plan {
     /// Read `path`, apply `sets`, validate the base scenario, expand the grid.
     pub fn load(path: &Path, sets: &[(String, String)]) -> Result<Plan, PlanError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let base_dir = match path.parent() {
-            Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
+        let (text, base_dir) = config::read_study(path)?;
         Plan::from_toml_str(&text, &path.display().to_string(), &base_dir, sets)
     }
 
