@@ -221,11 +221,16 @@ fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> {
 struct PrivateRuntimeDir(Option<PathBuf>);
 
 impl PrivateRuntimeDir {
+    /// The folder this process would make.
+    fn path() -> PathBuf {
+        std::env::temp_dir().join(format!("flexsweep-runtime-{}", std::process::id()))
+    }
+
     fn install() -> Self {
         let valid = std::env::var_os("XDG_RUNTIME_DIR")
             .map(PathBuf::from)
             .is_some_and(|p| p.is_absolute() && p.is_dir());
-        let dir = std::env::temp_dir().join(format!("flexsweep-runtime-{}", std::process::id()));
+        let dir = Self::path();
         if valid || !dir.is_absolute() {
             return PrivateRuntimeDir(None);
         }
@@ -252,7 +257,32 @@ impl Drop for PrivateRuntimeDir {
     }
 }
 
+/// `sweep ... | head`: once the reader has gone, `println!` panics with "failed printing to
+/// stdout: Broken pipe". The reader has what it wanted, so, like ripgrep, end quietly with exit 0
+/// (removing the private runtime folder, whose drop will not run). Other panics, and other write
+/// errors (a full disk), keep the default report.
+fn end_quietly_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.starts_with("failed printing to std") && message.contains("Broken pipe") {
+            let ours = PrivateRuntimeDir::path();
+            if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| d == ours) {
+                let _ = std::fs::remove_dir_all(ours);
+            }
+            std::process::exit(0);
+        }
+        default(info)
+    }));
+}
+
 fn main() -> ExitCode {
+    end_quietly_on_broken_pipe();
     let cli = Cli::parse();
     let may_open_gpu = match &cli.command {
         Command::Simulate { backend, .. } | Command::Bench { backend, .. } => {

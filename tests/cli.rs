@@ -353,3 +353,30 @@ fn rates_are_written_with_3_significant_digits() {
         }
     }
 }
+
+#[test]
+fn a_closed_pipe_ends_the_output_quietly_with_exit_0() {
+    // `sweep simulate ... | head -1`: the reader goes away before the table is printed. Like
+    // ripgrep, the binary then stops quietly with success instead of panicking (exit 101).
+    let mut args = vec!["simulate", "sweeps/paper.toml", "--backend", "cpu"];
+    args.extend(FAST);
+    for args in [args, vec!["validate", "sweeps/paper.toml"]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sweep"))
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Close the read end before the first line is written: every write then fails.
+        drop(child.stdout.take());
+        let o = child.wait_with_output().unwrap();
+        let (_, err) = text(&o);
+        println!("{}: {:?}, stderr {err:?}", args[0], o.status);
+        assert_eq!(o.status.code(), Some(0), "{err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("Broken pipe"),
+            "{err}"
+        );
+    }
+}
