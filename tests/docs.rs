@@ -86,7 +86,8 @@ fn the_readme_links_resolve_and_physics_md_covers_every_metric() {
         "**semi-elastic**",
         "**flexible**",
         "Validity",
-        "Planned",
+        // the marks of verdicts beyond validity on the pictures
+        "hatching",
     ] {
         assert!(physics.contains(words), "docs/physics.md lacks {words:?}");
     }

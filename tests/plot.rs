@@ -30,6 +30,7 @@ fn sample_heatmap() -> Heatmap {
         status: vec![],
         bar_label: "err_max [rad]".into(),
         title: "RF: peak joint error".into(),
+        ..Default::default()
     }
 }
 
@@ -54,6 +55,7 @@ fn domain_map(x: &[f64], y: &[f64], cells: Vec<Vec<MapCell>>) -> DomainMap {
         y: Axis::new("t_acc", "t_acc [s]", y.to_vec(), false),
         cells,
         title: "domains".into(),
+        ..Default::default()
     }
 }
 
@@ -559,6 +561,7 @@ fn log_axes_say_so_and_ticks_neither_collide_nor_print_long_numbers() {
         status: vec![],
         bar_label: "stress_max_1 [Pa]".into(),
         title: "FF link 1 bending stress, max [Pa]".into(),
+        ..Default::default()
     };
     let path = scratch("ticks.svg");
     draw_heatmap(&h, &[], &path).unwrap();
@@ -657,6 +660,7 @@ fn a_profile_shades_each_point_by_its_domain_and_the_band_around_the_truth() {
         cells: vec![MapCell::Domain(0), MapCell::Invalid, MapCell::Diverged],
         band: Some(("FF".into(), 1.0)),
         title: "speed domains along vm".into(),
+        ..Default::default()
     };
     let rgb = render_profile_rgb(&p).unwrap();
     let (w, _) = flexsweep::output::plot::profile_size(1);
@@ -697,5 +701,171 @@ fn a_profile_shades_each_point_by_its_domain_and_the_band_around_the_truth() {
             texts.iter().any(|t| t.body == want),
             "profile lacks {want:?}"
         );
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Points beyond the model's validity: hatched cells.
+
+use flexsweep::output::plot::{hatch_colour, profile_hatch_colour, HATCH_SPACING};
+
+/// The pixels of a square of `half` px either side of (px, py).
+fn square(rgb: &[u8], width: u32, (px, py): (i32, i32), half: i32) -> Vec<[u8; 3]> {
+    let mut out = vec![];
+    for y in py - half..py + half {
+        for x in px - half..px + half {
+            let i = (y as usize * width as usize + x as usize) * 3;
+            out.push([rgb[i], rgb[i + 1], rgb[i + 2]]);
+        }
+    }
+    out
+}
+
+/// The most frequent colour among `pixels`.
+fn dominant(pixels: &[[u8; 3]]) -> [u8; 3] {
+    let mut count: std::collections::BTreeMap<[u8; 3], usize> = Default::default();
+    for p in pixels {
+        *count.entry(*p).or_default() += 1;
+    }
+    *count.iter().max_by_key(|(_, n)| **n).unwrap().0
+}
+
+/// The share of `pixels` in exactly `colour`.
+fn share(pixels: &[[u8; 3]], colour: (u8, u8, u8)) -> f64 {
+    let c = [colour.0, colour.1, colour.2];
+    pixels.iter().filter(|p| **p == c).count() as f64 / pixels.len() as f64
+}
+
+/// The hatching's share of a map cell around (px, py): its fill is the cell's most frequent
+/// colour, its hatch the colour `hatch_colour` gives for that fill.
+fn hatch_share(rgb: &[u8], width: u32, centre: (i32, i32)) -> f64 {
+    let pixels = square(rgb, width, centre, 2 * HATCH_SPACING);
+    let fill = dominant(&pixels);
+    share(&pixels, hatch_colour((fill[0], fill[1], fill[2])))
+}
+
+/// Two diagonals in every `HATCH_SPACING` of a cell: a fifth of its pixels.
+const HATCHED: std::ops::Range<f64> = 0.15..0.25;
+
+#[test]
+fn cells_beyond_validity_are_hatched_and_the_others_are_not() {
+    let size = (900, 700);
+    let ranges = ((0.5, 2.5), (0.5, 2.5));
+    let centre = |x: f64, y: f64| {
+        let (cols, rows) = map_plot_area(size.0, size.1);
+        let fx = (x - ranges.0 .0) / (ranges.0 .1 - ranges.0 .0);
+        let fy = (y - ranges.1 .0) / (ranges.1 .1 - ranges.1 .0);
+        (
+            (cols.start as f64 + fx * (cols.end - cols.start) as f64) as i32,
+            (rows.end as f64 - fy * (rows.end - rows.start) as f64) as i32,
+        )
+    };
+    let beyond = vec![vec![true, false], vec![false, true]];
+    let mut map = domain_map(
+        &[1.0, 2.0],
+        &[1.0, 2.0],
+        vec![
+            vec![MapCell::Domain(0), MapCell::Domain(1)],
+            vec![MapCell::Domain(2), MapCell::Domain(2)],
+        ],
+    );
+    let plain = render_domain_map_rgb(&map, &[], size).unwrap();
+    map.beyond_validity = beyond.clone();
+    map.validity_ratio = Some(0.1);
+    let rgb = render_domain_map_rgb(&map, &[], size).unwrap();
+    for (iy, row) in beyond.iter().enumerate() {
+        for (ix, b) in row.iter().enumerate() {
+            let c = centre(1.0 + ix as f64, 1.0 + iy as f64);
+            let s = hatch_share(&rgb, size.0, c);
+            println!("domain map cell ({ix}, {iy}) beyond {b}: hatch share {s:.3}");
+            if *b {
+                assert!(HATCHED.contains(&s), "{s}");
+                // under the hatching, the cell keeps its domain's colour
+                let fill = dominant(&square(&rgb, size.0, c, 2 * HATCH_SPACING));
+                assert_eq!(
+                    fill,
+                    dominant(&square(&plain, size.0, c, 2 * HATCH_SPACING))
+                );
+            } else {
+                assert_eq!(s, 0.0);
+                assert_eq!(
+                    square(&rgb, size.0, c, 2 * HATCH_SPACING),
+                    square(&plain, size.0, c, 2 * HATCH_SPACING)
+                );
+            }
+        }
+    }
+    // The legend says what the hatching means, with the run's threshold.
+    let path = scratch("hatched-map.svg");
+    draw_domain_map(&map, &[], &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    let legend = svg_texts(&svg).join(" ");
+    assert!(legend.contains("beyond validity: a"), "{legend}");
+    assert!(legend.contains("10 % of"), "{legend}");
+    let unmarked = scratch("unhatched-map.svg");
+    map.beyond_validity = vec![];
+    draw_domain_map(&map, &[], &unmarked).unwrap();
+    assert!(!std::fs::read_to_string(&unmarked)
+        .unwrap()
+        .contains("beyond validity"));
+
+    // A heatmap: over the dark end of viridis the hatching is light, over the bright end dark.
+    let mut h = sample_heatmap();
+    h.beyond_validity = vec![vec![true, false, false], vec![false, false, true]];
+    let rgb = render_heatmap_rgb(&h, &[], size.0, size.1).unwrap();
+    let ranges = ((0.5, 5.0), (0.0, 40.0));
+    for (x, y, b) in [
+        (1.0, 10.0, true),
+        (2.0, 10.0, false),
+        (2.0, 30.0, false),
+        (4.0, 30.0, true),
+    ] {
+        let (cols, rows) = map_plot_area(size.0, size.1);
+        let px = cols.start as f64 + (x - ranges.0 .0) / 4.5 * (cols.end - cols.start) as f64;
+        let py = rows.end as f64 - (y - ranges.1 .0) / 40.0 * (rows.end - rows.start) as f64;
+        let s = hatch_share(&rgb, size.0, (px as i32, py as i32));
+        println!("heatmap cell ({x}, {y}) beyond {b}: hatch share {s:.3}");
+        if b {
+            assert!(HATCHED.contains(&s), "{s}");
+        } else {
+            assert_eq!(s, 0.0);
+        }
+    }
+    assert_ne!(hatch_colour((68, 1, 84)), hatch_colour((254, 232, 37)));
+}
+
+#[test]
+fn a_profile_hatches_the_points_beyond_validity() {
+    let p = Profile {
+        x: Axis::new("vm", "vm [rad/s]", vec![1.0, 2.0, 3.0], false),
+        panels: vec![ProfilePanel {
+            y_label: "err_pct_1 [%]".into(),
+            caption: "joint 1 error, % of travel".into(),
+            series: vec![("FF".into(), vec![0.0, 0.0, 0.0])],
+        }],
+        cells: vec![MapCell::Domain(0), MapCell::Domain(2), MapCell::Domain(2)],
+        band: None,
+        title: "speed domains along vm".into(),
+        beyond_validity: vec![false, true, false],
+        validity_ratio: Some(0.1),
+    };
+    let rgb = render_profile_rgb(&p).unwrap();
+    let (w, _) = flexsweep::output::plot::profile_size(1);
+    let (cols, rows) = profile_plot_area(1, 0);
+    for (k, b) in p.beyond_validity.iter().enumerate() {
+        // x cells [0.5, 3.5]; a square in the upper part of the panel, clear of the line at 0
+        let px = cols.start as f64 + (0.5 + k as f64) / 3.0 * (cols.end - cols.start) as f64;
+        let py = rows.start + (rows.end - rows.start) / 5;
+        let s = share(
+            &square(&rgb, w, (px as i32, py), 2 * HATCH_SPACING),
+            profile_hatch_colour(),
+        );
+        println!("profile point {k} beyond {b}: hatch share {s:.3}");
+        if *b {
+            // one diagonal in every HATCH_SPACING
+            assert!((0.07..0.13).contains(&s), "{s}");
+        } else {
+            assert_eq!(s, 0.0);
+        }
     }
 }

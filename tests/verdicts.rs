@@ -288,3 +288,255 @@ fn net_work_converges_with_the_mesh_where_positive_work_does_not() {
     // The positive work still grows by more than a tenth from 4 to 6 elements.
     assert!(runs[2].work_pos > 1.1 * runs[1].work_pos);
 }
+
+// ---------------------------------------------------------------------------------------
+// Verdicts beyond the model's validity: domains.csv says so, the pictures hatch them.
+
+use flexsweep::output::plot::{
+    hatch_colour, map_plot_area, profile_hatch_colour, profile_plot_area, HATCH_SPACING,
+};
+
+/// The rows of a CSV file as maps from column name to cell.
+fn rows(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let h = r.headers().unwrap().clone();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            h.iter()
+                .zip(rec.iter())
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+/// An RGB PNG as (width, pixels).
+fn read_png(path: &Path) -> (u32, Vec<u8>) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb, "{}", path.display());
+    buf.truncate(info.buffer_size());
+    (info.width, buf)
+}
+
+/// The pixels of a square of `half` px either side of (px, py).
+fn square(rgb: &[u8], width: u32, (px, py): (i32, i32), half: i32) -> Vec<[u8; 3]> {
+    let mut out = vec![];
+    for y in py - half..py + half {
+        for x in px - half..px + half {
+            let i = (y as usize * width as usize + x as usize) * 3;
+            out.push([rgb[i], rgb[i + 1], rgb[i + 2]]);
+        }
+    }
+    out
+}
+
+/// The share of `pixels` in exactly `colour`.
+fn share(pixels: &[[u8; 3]], colour: (u8, u8, u8)) -> f64 {
+    let c = [colour.0, colour.1, colour.2];
+    pixels.iter().filter(|p| **p == c).count() as f64 / pixels.len() as f64
+}
+
+/// The hatching's share around (px, py) of a map cell, whose fill is its commonest colour.
+fn hatch_share(rgb: &[u8], width: u32, centre: (i32, i32)) -> f64 {
+    let pixels = square(rgb, width, centre, 2 * HATCH_SPACING);
+    let mut count: std::collections::BTreeMap<[u8; 3], usize> = Default::default();
+    for p in &pixels {
+        *count.entry(*p).or_default() += 1;
+    }
+    let fill = *count.iter().max_by_key(|(_, n)| **n).unwrap().0;
+    share(&pixels, hatch_colour((fill[0], fill[1], fill[2])))
+}
+
+/// Where the centre of grid value `i` of `n` evenly drawn values lands along `pixels`.
+fn centre(pixels: std::ops::Range<i32>, i: usize, n: usize) -> f64 {
+    pixels.start as f64 + (i as f64 + 0.5) / n as f64 * (pixels.end - pixels.start) as f64
+}
+
+/// The consulted models' own flags: rigid rests on RR and FF, the other labels on RR, RF, FF.
+fn expected_beyond(
+    results: &[std::collections::HashMap<String, String>],
+    point: &str,
+    domain: &str,
+) -> bool {
+    let consulted: &[&str] = if domain == "rigid" {
+        &["RR", "FF"]
+    } else {
+        &["RR", "RF", "FF"]
+    };
+    let flags: Vec<bool> = results
+        .iter()
+        .filter(|r| r["point"] == point && consulted.contains(&r["model"].as_str()))
+        .map(|r| {
+            assert!(!r["beyond_validity"].is_empty(), "{r:?}");
+            r["beyond_validity"] == "true"
+        })
+        .collect();
+    assert_eq!(flags.len(), consulted.len(), "point {point}");
+    flags.contains(&true)
+}
+
+fn sweep_plot(out: &Path, args: &[&str], picture: &Path) {
+    let o = Command::new(env!("CARGO_BIN_EXE_sweep"))
+        .arg("plot")
+        .arg(out)
+        .args(args)
+        .arg("-o")
+        .arg(picture)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn verdicts_beyond_validity_are_in_domains_csv_and_hatched_on_the_maps() {
+    // The paper's arm (2 modes a link) at two speeds and three stiffnesses: at 2e11 Pa FF bends
+    // link 1 by about a fifth of its length, at 2e12 Pa by a few percent; at 2e13 Pa the arm is
+    // rigid.
+    let body = paper_body().replace("elements = 4", "elements = 4\nmodes = 2");
+    let out = run_study(
+        "verdicts_validity_marks",
+        &format!(
+            "{body}\n[grid]\n\"trajectory.vm\" = [3.4558, 4.7124]\n\
+             \"arm.links.*.E\" = {{ from = 2.0e11, to = 2.0e13, steps = 3, log = true }}\n\
+             [[output.heatmap]]\nx = \"vm\"\ny = \"E\"\nmetric = \"err_pct_2\"\nmodel = \"FF\"\n"
+        ),
+    );
+    let results = rows(&out.join("results.csv"));
+    let domains = rows(&out.join("domains.csv"));
+    assert_eq!(domains.len(), 6);
+    for d in &domains {
+        let want = expected_beyond(&results, &d["point"], &d["domain"]);
+        println!(
+            "point {} (vm {}, E {}): {} beyond_validity {} (from results.csv: {want})",
+            d["point"], d["vm"], d["E"], d["domain"], d["beyond_validity"]
+        );
+        assert_eq!(d["beyond_validity"], want.to_string());
+    }
+    let flags: Vec<&str> = domains
+        .iter()
+        .map(|d| d["beyond_validity"].as_str())
+        .collect();
+    assert!(
+        flags.contains(&"true") && flags.contains(&"false"),
+        "{flags:?}"
+    );
+    assert!(domains.iter().any(|d| d["domain"] == "rigid"));
+
+    // The cell of grid value (ix, iy): vm linear, E log-spaced, both drawn evenly.
+    let (vms, es) = (
+        ["3.4558", "4.7124"],
+        ["200000000000", "2000000000000", "20000000000000"],
+    );
+    let (cols, rows_px) = map_plot_area(900, 700);
+    let cell = |ix: usize, iy: usize| {
+        let px = centre(cols.clone(), ix, 2) as i32;
+        let py = rows_px.end - (centre(0..rows_px.end - rows_px.start, iy, 3) as i32);
+        (px, py)
+    };
+    let at = |table: &[std::collections::HashMap<String, String>], ix: usize, iy: usize| {
+        table
+            .iter()
+            .find(|r| {
+                r["vm"] == vms[ix] && r["E"] == es[iy] && r.get("model").is_none_or(|m| m == "FF")
+            })
+            .unwrap_or_else(|| panic!("no row at ({ix}, {iy})"))["beyond_validity"]
+            == "true"
+    };
+    // The study's domain map and `sweep plot --domains` from the finished folder.
+    let redrawn = out.join("redrawn_map.png");
+    sweep_plot(&out, &["--x", "vm", "--y", "E", "--domains"], &redrawn);
+    let redrawn_heatmap = out.join("redrawn_heatmap.png");
+    sweep_plot(
+        &out,
+        &[
+            "--x",
+            "vm",
+            "--y",
+            "E",
+            "--metric",
+            "err_pct_2",
+            "--model",
+            "FF",
+        ],
+        &redrawn_heatmap,
+    );
+    for (picture, table) in [
+        (out.join("domain_map.png"), &domains),
+        (redrawn, &domains),
+        (out.join("heatmap_err_pct_2_FF.png"), &results),
+        (redrawn_heatmap, &results),
+    ] {
+        let (w, rgb) = read_png(&picture);
+        for ix in 0..2 {
+            for iy in 0..3 {
+                let beyond = at(table, ix, iy);
+                let s = hatch_share(&rgb, w, cell(ix, iy));
+                println!(
+                    "{}: cell ({ix}, {iy}) beyond {beyond}: hatch share {s:.3}",
+                    picture.file_name().unwrap().to_string_lossy()
+                );
+                if beyond {
+                    // two diagonals in every HATCH_SPACING: a fifth, less where a curve passes
+                    assert!(s > 0.12 && s < 0.25, "{s}");
+                } else {
+                    assert_eq!(s, 0.0);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_domain_profile_hatches_the_points_whose_verdict_is_beyond_validity() {
+    let body = paper_body().replace("elements = 4", "elements = 4\nmodes = 2");
+    let out = run_study(
+        "verdicts_validity_profile",
+        &format!(
+            "{body}\n[grid]\n\"arm.links.*.E\" = {{ from = 2.0e11, to = 2.0e13, steps = 3, log = true }}\n"
+        ),
+    );
+    let results = rows(&out.join("results.csv"));
+    let domains = rows(&out.join("domains.csv"));
+    let redrawn = out.join("redrawn_profile.png");
+    sweep_plot(&out, &["--x", "E", "--domains"], &redrawn);
+    let (cols, rows_px) = profile_plot_area(2, 0);
+    for picture in [out.join("domain_profile.png"), redrawn] {
+        let (w, rgb) = read_png(&picture);
+        for (i, d) in domains.iter().enumerate() {
+            let beyond = d["beyond_validity"] == "true";
+            assert_eq!(beyond, expected_beyond(&results, &d["point"], &d["domain"]));
+            // mid-height of the first panel, at the point's x: clear of the lines there
+            let c = (
+                centre(cols.clone(), i, 3) as i32,
+                (rows_px.start + rows_px.end) / 2,
+            );
+            let s = share(
+                &square(&rgb, w, c, 2 * HATCH_SPACING),
+                profile_hatch_colour(),
+            );
+            println!(
+                "{}: E {} {} beyond {beyond}: hatch share {s:.3}",
+                picture.file_name().unwrap().to_string_lossy(),
+                d["E"],
+                d["domain"]
+            );
+            if beyond {
+                assert!(s > 0.06 && s < 0.13, "{s}");
+            } else {
+                assert_eq!(s, 0.0);
+            }
+        }
+        let flags: Vec<&str> = domains
+            .iter()
+            .map(|d| d["beyond_validity"].as_str())
+            .collect();
+        assert!(
+            flags.contains(&"true") && flags.contains(&"false"),
+            "{flags:?}"
+        );
+    }
+}

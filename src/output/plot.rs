@@ -73,6 +73,11 @@ pub struct Heatmap {
     /// the colour bar's label, e.g. "err_pct_2 [%]"
     pub bar_label: String,
     pub title: String,
+    /// per cell whether its value comes from a run beyond the model's validity: drawn hatched;
+    /// empty: none
+    pub beyond_validity: Vec<Vec<bool>>,
+    /// the run's `[metrics] validity_ratio`, named in the legend (None: not known)
+    pub validity_ratio: Option<f64>,
 }
 
 /// A domain map: `cells[iy][ix]` over the x values (columns) and y values (rows).
@@ -82,6 +87,11 @@ pub struct DomainMap {
     pub y: Axis,
     pub cells: Vec<Vec<MapCell>>,
     pub title: String,
+    /// per cell whether its verdict rests on a run beyond the model's validity: drawn hatched;
+    /// empty: none
+    pub beyond_validity: Vec<Vec<bool>>,
+    /// the run's `[metrics] validity_ratio`, named in the legend (None: not known)
+    pub validity_ratio: Option<f64>,
 }
 
 /// A polyline in data coordinates (axis values, not their logarithms) drawn over a heatmap or
@@ -105,6 +115,11 @@ pub struct Profile {
     /// the model the band surrounds (e.g. FF) and the band's half width in the panels' unit
     pub band: Option<(String, f64)>,
     pub title: String,
+    /// per x value whether its verdict rests on a run beyond the model's validity: its
+    /// background is hatched; empty: none
+    pub beyond_validity: Vec<bool>,
+    /// the run's `[metrics] validity_ratio`, named in the legend (None: not known)
+    pub validity_ratio: Option<f64>,
 }
 
 /// One panel of a [`Profile`]: per model its values (one per x value; NaN = none).
@@ -204,6 +219,13 @@ const DOMAINS: [(&str, RGBColor); 3] = [
     ("semi-elastic", SEMI_ELASTIC_COLOUR),
     ("flexible", FLEXIBLE_COLOUR),
 ];
+/// The mark of a point beyond validity: "/" hatching, lines `x + y = c` in the picture's
+/// pixels for `c` a multiple of the spacing (so that neighbouring cells' lines join), two
+/// pixels wide on maps, one behind a profile's lines.
+pub const HATCH_SPACING: i32 = 10;
+const HATCH_ON_LIGHT: RGBColor = RGBColor(40, 40, 40);
+const HATCH_ON_DARK: RGBColor = RGBColor(230, 230, 230);
+const PROFILE_HATCH: RGBColor = RGBColor(120, 120, 120);
 const INVALID_NAME: &str = "impossible point (not simulated)";
 const DIVERGED_NAME: &str = "diverged (a model ran away)";
 const UNDECIDED_NAME: &str = "no verdict";
@@ -258,6 +280,109 @@ fn gap_entries<'a>(cells: impl Iterator<Item = &'a MapCell>) -> Vec<(&'static st
         .filter(|(_, s)| *s)
         .map(|(c, _)| (c.gap_name().unwrap_or_default(), c.colour()))
         .collect()
+}
+
+/// The colour of the hatching over a map cell of colour `fill`: dark over light cells, light
+/// over dark ones (the low end of viridis), never the black or white of the boundary curves.
+pub fn hatch_colour(fill: (u8, u8, u8)) -> (u8, u8, u8) {
+    let luma = 0.299 * fill.0 as f64 + 0.587 * fill.1 as f64 + 0.114 * fill.2 as f64;
+    let c = if luma < 80.0 {
+        HATCH_ON_DARK
+    } else {
+        HATCH_ON_LIGHT
+    };
+    (c.0, c.1, c.2)
+}
+
+/// The colour of the hatching behind a profile's lines.
+pub fn profile_hatch_colour() -> (u8, u8, u8) {
+    (PROFILE_HATCH.0, PROFILE_HATCH.1, PROFILE_HATCH.2)
+}
+
+/// The legend's words for the hatching.
+fn validity_label(ratio: Option<f64>) -> String {
+    match ratio {
+        Some(r) if r.is_finite() => format!(
+            "beyond validity: a link bends > {} % of its length",
+            trim_decimals(&format!("{:.3}", 100.0 * r))
+        ),
+        _ => "beyond validity (defl_ratio_max > validity_ratio)".into(),
+    }
+}
+
+/// Whether cell (iy, ix) is marked in a per-cell table (empty or short: not marked).
+fn marked(beyond: &[Vec<bool>], iy: usize, ix: usize) -> bool {
+    beyond
+        .get(iy)
+        .and_then(|r| r.get(ix))
+        .copied()
+        .unwrap_or(false)
+}
+
+/// Hatch the pixels `[x0, x1) x [y0, y1)` of `area` (in its own pixels) with lines `lines`
+/// pixels wide, in phase with the whole picture.
+fn hatch<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    (x0, y0): (i32, i32),
+    (x1, y1): (i32, i32),
+    colour: RGBColor,
+    lines: i32,
+) -> Result<(), Fault> {
+    let (bx, by) = area.get_base_pixel();
+    let w = area.dim_in_pixel().0 as i32;
+    // inclusive corners in the picture's pixels
+    let (ax0, ay0, ax1, ay1) = (x0 + bx, y0 + by, x1 - 1 + bx, y1 - 1 + by);
+    if ax1 < ax0 || ay1 < ay0 {
+        return Ok(());
+    }
+    let mut c = (ax0 + ay0).div_euclid(HATCH_SPACING) * HATCH_SPACING;
+    while c <= ax1 + ay1 {
+        for c in c..c + lines {
+            // the diagonal x + y = c inside the rectangle; plotters' rasterizer leaves out a
+            // line's last pixel, so the line runs one pixel on (or the cells' edges show a
+            // seam), unless that leaves the area, which would clip it off its 45 degrees
+            let (xa, xb) = (ax0.max(c - ay1), ax1.min(c - ay0));
+            if xa <= xb {
+                let on = xb + 1 - bx < w && c - xb - 1 - by >= 0;
+                let end = if on { xb + 1 } else { xb };
+                area.draw(&PathElement::new(
+                    vec![(xa - bx, c - xa - by), (end - bx, c - end - by)],
+                    colour.stroke_width(1),
+                ))?;
+            }
+        }
+        c += HATCH_SPACING;
+    }
+    Ok(())
+}
+
+/// Hatch the cells of `chart` that `beyond` marks, each in the colour that reads over `fill`.
+fn hatch_cells<DB: DrawingBackend>(
+    chart: &MapChart<'_, DB>,
+    grid: &MapGrid,
+    beyond: &[Vec<bool>],
+    fill: impl Fn(usize, usize) -> RGBColor,
+) -> Result<(), Fault> {
+    let area = chart.plotting_area().strip_coord_spec();
+    let (ox, oy) = area.get_base_pixel();
+    for (xs, ys, iy, ix) in grid.cells() {
+        if !marked(beyond, iy, ix) {
+            continue;
+        }
+        // the cell's pixels as the filled rectangle covers them
+        let (ax, ay) = chart.backend_coord(&(xs.0, ys.1));
+        let (bx, by) = chart.backend_coord(&(xs.1, ys.0));
+        let f = fill(iy, ix);
+        let (r, g, b) = hatch_colour((f.0, f.1, f.2));
+        hatch(
+            &area,
+            (ax.min(bx) - ox, ay.min(by) - oy),
+            (ax.max(bx) - ox, ay.max(by) - oy),
+            RGBColor(r, g, b),
+            2,
+        )?;
+    }
+    Ok(())
 }
 
 /// Pixel columns and rows (end exclusive) where the cells of a heatmap or domain map land in a
@@ -806,6 +931,12 @@ enum Swatch {
     Series(RGBColor),
     /// a filled box
     Fill(RGBColor),
+    /// a box of `background` hatched in `colour` with lines of that many pixels
+    Hatch {
+        background: RGBColor,
+        colour: RGBColor,
+        lines: i32,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -1009,6 +1140,16 @@ fn draw_legend<DB: DrawingBackend>(
                 area.draw(&Rectangle::new(r, c.filled()))?;
                 area.draw(&Rectangle::new(r, BLACK.stroke_width(1)))?;
             }
+            Swatch::Hatch {
+                background,
+                colour,
+                lines,
+            } => {
+                let r = [(x + 6, y - 9), (x + sample - 6, y + 9)];
+                area.draw(&Rectangle::new(r, background.filled()))?;
+                hatch(area, r[0], r[1], colour, lines)?;
+                area.draw(&Rectangle::new(r, BLACK.stroke_width(1)))?;
+            }
         }
         area.draw_text(&e.label, &style, (x + sample + 8, y))?;
     }
@@ -1055,6 +1196,13 @@ impl<'a> HeatmapPicture<'a> {
         if !heatmap.status.is_empty() {
             check_shape(&heatmap.x.values, &heatmap.y.values, &heatmap.status)?;
         }
+        if !heatmap.beyond_validity.is_empty() {
+            check_shape(
+                &heatmap.x.values,
+                &heatmap.y.values,
+                &heatmap.beyond_validity,
+            )?;
+        }
         Ok(HeatmapPicture {
             heatmap,
             grid,
@@ -1094,22 +1242,40 @@ impl Picture for HeatmapPicture<'_> {
                     swatch: Swatch::Fill(c),
                 }),
         );
+        if h.beyond_validity.iter().flatten().any(|b| *b) {
+            legend.push(validity_entry(h.validity_ratio));
+        }
         let (mut chart, side) = map_frame(root, &self.grid, (&h.x, &h.y), &h.title, &legend)?;
         let (lo, hi) = colour_range(&h.z);
-        chart.draw_series(self.grid.cells().map(|(xs, ys, iy, ix)| {
+        let fill = |iy: usize, ix: usize| {
             let z = h.z[iy][ix];
-            let colour = if z.is_finite() {
+            if z.is_finite() {
                 viridis((z - lo) / (hi - lo))
             } else {
                 match self.gap(iy, ix) {
                     MapCell::Domain(_) => NAN_GREY,
                     g => g.colour(),
                 }
-            };
-            Rectangle::new([(xs.0, ys.0), (xs.1, ys.1)], colour.filled())
+            }
+        };
+        chart.draw_series(self.grid.cells().map(|(xs, ys, iy, ix)| {
+            Rectangle::new([(xs.0, ys.0), (xs.1, ys.1)], fill(iy, ix).filled())
         }))?;
+        hatch_cells(&chart, &self.grid, &h.beyond_validity, fill)?;
         draw_curves(&mut chart, self.curves, (&h.x, &h.y))?;
         draw_colour_bar(&side, (lo, hi), &h.bar_label)
+    }
+}
+
+/// The legend entry of the hatching on maps.
+fn validity_entry(ratio: Option<f64>) -> LegendEntry {
+    LegendEntry {
+        label: validity_label(ratio),
+        swatch: Swatch::Hatch {
+            background: WHITE,
+            colour: HATCH_ON_LIGHT,
+            lines: 2,
+        },
     }
 }
 
@@ -1172,6 +1338,9 @@ impl<'a> DomainPicture<'a> {
         check_log(&map.y)?;
         let grid = MapGrid::new(&map.x.drawn_values(), &map.y.drawn_values(), &map.cells)?;
         check_labels(map.cells.iter().flatten())?;
+        if !map.beyond_validity.is_empty() {
+            check_shape(&map.x.values, &map.y.values, &map.beyond_validity)?;
+        }
         Ok(DomainPicture { map, curves, grid })
     }
 }
@@ -1221,28 +1390,44 @@ impl Picture for DomainPicture<'_> {
                 m.cells[iy][ix].colour().filled(),
             )
         }))?;
+        hatch_cells(&chart, &self.grid, &m.beyond_validity, |iy, ix| {
+            m.cells[iy][ix].colour()
+        })?;
         draw_curves(&mut chart, self.curves, (&m.x, &m.y))?;
-        let mut entries: Vec<(&str, RGBColor)> = DOMAINS.to_vec();
-        entries.extend(gap_entries(m.cells.iter().flatten()));
+        let mut entries: Vec<(String, RGBColor)> =
+            DOMAINS.iter().map(|(n, c)| (n.to_string(), *c)).collect();
+        entries.extend(
+            gap_entries(m.cells.iter().flatten())
+                .into_iter()
+                .map(|(n, c)| (n.to_string(), c)),
+        );
+        let hatched = m.beyond_validity.iter().flatten().any(|b| *b);
+        if hatched {
+            entries.push((validity_label(m.validity_ratio), WHITE));
+        }
+        let n_entries = entries.len();
         let style = text(18.0).pos(Pos::new(HPos::Left, VPos::Top));
         let (side_w, _) = side.dim_in_pixel();
         let text_x = 24 + 26 + 10;
         let mut y = 14;
-        for (name, colour) in entries {
+        for (k, (name, colour)) in entries.into_iter().enumerate() {
             let (x0, x1) = (24, 24 + 26);
             side.draw(&Rectangle::new([(x0, y), (x1, y + 20)], colour.filled()))?;
+            if hatched && k + 1 == n_entries {
+                hatch(&side, (x0, y), (x1, y + 20), HATCH_ON_LIGHT, 2)?;
+            }
             side.draw(&Rectangle::new(
                 [(x0, y), (x1, y + 20)],
                 BLACK.stroke_width(1),
             ))?;
-            for (k, line) in wrap(&side, name, &style, side_w - text_x as u32 - 24)?
+            for (k, line) in wrap(&side, &name, &style, side_w - text_x as u32 - 24)?
                 .iter()
                 .enumerate()
             {
-                side.draw_text(line, &style, (text_x, y + 1 + 21 * k as i32))?;
                 if k > 0 {
                     y += 21;
                 }
+                side.draw_text(line, &style, (text_x, y + 1))?;
             }
             y += 34;
         }
@@ -1310,6 +1495,13 @@ impl<'a> ProfilePicture<'a> {
             }
         }
         check_labels(profile.cells.iter())?;
+        if !profile.beyond_validity.is_empty() && profile.beyond_validity.len() != x.len() {
+            return Err(Fault::Data(format!(
+                "{} validity marks for {} x values",
+                profile.beyond_validity.len(),
+                x.len()
+            )));
+        }
         let x_cells = cell_spans(&x);
         let x_range = span_range(&x_cells);
         Ok(ProfilePicture {
@@ -1376,6 +1568,16 @@ impl Picture for ProfilePicture<'_> {
                 swatch: Swatch::Fill(RGBColor(r, g, b)),
             });
         }
+        if p.beyond_validity.iter().any(|b| *b) {
+            legend.push(LegendEntry {
+                label: validity_label(p.validity_ratio),
+                swatch: Swatch::Hatch {
+                    background: WHITE,
+                    colour: PROFILE_HATCH,
+                    lines: 1,
+                },
+            });
+        }
         draw_legend(&top, &legend, PROFILE_LEFT, (54, 82))?;
         let panels = rest.split_evenly((p.panels.len().max(1), 1));
         for (k, (area, panel)) in panels.iter().zip(&p.panels).enumerate() {
@@ -1437,6 +1639,27 @@ impl ProfilePicture<'_> {
                 RGBColor(r, g, b).filled(),
             )
         }))?;
+        // Then the hatching of the points beyond validity, over their whole height.
+        let plot_area = chart.plotting_area().strip_coord_spec();
+        let (ox, oy) = plot_area.get_base_pixel();
+        for (xs, _) in self
+            .x_cells
+            .iter()
+            .zip(&p.cells)
+            .enumerate()
+            .filter(|(i, _)| p.beyond_validity.get(*i).copied().unwrap_or(false))
+            .map(|(_, c)| c)
+        {
+            let (ax, ay) = chart.backend_coord(&(xs.0, y_range.end));
+            let (bx, by) = chart.backend_coord(&(xs.1, y_range.start));
+            hatch(
+                &plot_area,
+                (ax.min(bx) - ox, ay.min(by) - oy),
+                (ax.max(bx) - ox, ay.max(by) - oy),
+                PROFILE_HATCH,
+                1,
+            )?;
+        }
         chart
             .configure_mesh()
             .x_desc(&p.x.label)

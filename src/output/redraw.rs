@@ -147,6 +147,13 @@ fn rule_of(dir: &Path) -> Result<(f64, String), RedrawError> {
     }
 }
 
+/// The run's `[metrics] validity_ratio`, for the legend of the hatching, when its manifest says.
+fn validity_ratio_of(dir: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(dir.join("manifest.json")).ok()?;
+    let m: serde_json::Value = serde_json::from_str(&text).ok()?;
+    m["config"]["metrics"]["validity_ratio"].as_f64()
+}
+
 /// Sorted distinct values of a numeric column. Empty cells (an impossible point has no
 /// derived values) are left out; anything else that is not a number is bad input.
 fn distinct(table: &Table, col: usize) -> Result<Vec<f64>, RedrawError> {
@@ -219,9 +226,12 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
             let (cx, cy) = (table.column(&req.x)?, table.column(y)?);
             let (cd, cr) = (table.column("domain")?, table.column("reason")?);
             let (crr, crf) = (table.column("d_RR")?, table.column("d_RF")?);
+            // absent from folders written before it existed: nothing is hatched then
+            let cbeyond = table.header.iter().position(|h| h == "beyond_validity");
             let (xs, ys) = (distinct(&table, cx)?, distinct(&table, cy)?);
             let (nx, ny) = (xs.len(), ys.len());
             let mut cells = vec![vec![MapCell::Undecided; nx]; ny];
+            let mut beyond = vec![vec![false; nx]; ny];
             let mut count = vec![0usize; nx * ny];
             let mut labels_ = vec![None; nx * ny];
             let (mut d_rr, mut d_rf) = (vec![f64::NAN; nx * ny], vec![f64::NAN; nx * ny]);
@@ -239,6 +249,7 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 if rank(state) > rank(cells[iy][ix]) {
                     cells[iy][ix] = state;
                 }
+                beyond[iy][ix] |= cbeyond.is_some_and(|c| &r[c] == "true");
                 let k = iy * nx + ix;
                 count[k] += 1;
                 if let MapCell::Domain(l) = state {
@@ -278,6 +289,8 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 y: y_axis,
                 cells,
                 title: format!("speed domains (eps = {eps} on {metric})"),
+                beyond_validity: beyond,
+                validity_ratio: validity_ratio_of(&dir),
             };
             plot::draw_domain_map(&map, &curves, out).map_err(write)?;
             Ok(format!("domain map written to {}", out.display()))
@@ -301,6 +314,7 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
             // Why a cell is empty, when the table says (a results.csv does).
             let optional = |name: &str| table.header.iter().position(|h| h == name);
             let (cvalid, cdiv) = (optional("valid"), optional("diverged"));
+            let cbeyond = optional("beyond_validity");
             let flag =
                 |r: &csv::StringRecord, c: Option<usize>, v: &str| c.is_some_and(|c| &r[c] == v);
             let rows: Vec<&csv::StringRecord> =
@@ -317,12 +331,16 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
             let (xs, ys) = (distinct(&table, cx)?, distinct(&table, cy)?);
             let mut z = vec![vec![vec![]; xs.len()]; ys.len()];
             let mut gaps = vec![vec![MapCell::Undecided; xs.len()]; ys.len()];
+            let mut beyond = vec![vec![false; xs.len()]; ys.len()];
             for r in rows {
                 let (Some(ix), Some(iy)) = (index_of(&xs, &r[cx]), index_of(&ys, &r[cy])) else {
                     continue;
                 };
                 match r[cm].parse::<f64>() {
-                    Ok(v) if v.is_finite() => z[iy][ix].push(v),
+                    Ok(v) if v.is_finite() => {
+                        z[iy][ix].push(v);
+                        beyond[iy][ix] |= flag(r, cbeyond, "true");
+                    }
                     _ if flag(r, cdiv, "true") => gaps[iy][ix] = MapCell::Diverged,
                     _ if flag(r, cvalid, "false") && gaps[iy][ix] != MapCell::Diverged => {
                         gaps[iy][ix] = MapCell::Invalid
@@ -365,6 +383,8 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                     format!("{metric} [{unit}]")
                 },
                 title: labels::metric_title(metric, model),
+                beyond_validity: beyond,
+                validity_ratio: validity_ratio_of(&dir),
             };
             plot::draw_heatmap(&map, &[], out).map_err(write)?;
             Ok(format!("heatmap written to {}", out.display()))
@@ -427,36 +447,22 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                     values[k][m][i] = r[*c].parse().unwrap_or(f64::NAN);
                 }
             }
-            // Each point's domain, when the run's domains.csv is there.
+            // Each point's domain, and whether it rests on a run beyond validity, when the run's
+            // domains.csv is there.
             let mut cells = vec![MapCell::Undecided; xs.len()];
+            let mut beyond = vec![false; xs.len()];
             if let Ok(d) = Table::read(&dir.join("domains.csv")) {
                 let (dp, dd, dr) = (d.column("point")?, d.column("domain")?, d.column("reason")?);
+                let db = d.header.iter().position(|h| h == "beyond_validity");
                 for r in &d.rows {
                     if let Some(i) = point_at.iter().position(|p| p.as_deref() == Some(&r[dp])) {
                         cells[i] = super::study::verdict_of(&r[dd], &r[dr]);
+                        beyond[i] = db.is_some_and(|c| &r[c] == "true");
                     }
                 }
             }
-            let panels = columns
-                .iter()
-                .enumerate()
-                .map(|(k, col)| {
-                    let unit = metric_unit(col);
-                    plot::ProfilePanel {
-                        y_label: if unit.is_empty() {
-                            col.clone()
-                        } else {
-                            format!("{col} [{unit}]")
-                        },
-                        caption: labels::metric_title(col, ""),
-                        series: models
-                            .iter()
-                            .cloned()
-                            .zip(values[k].iter().cloned())
-                            .collect(),
-                    }
-                })
-                .collect();
+            let panels =
+                super::study::profile_panels(&columns, &models, |k, m| values[k][m].clone());
             let title = match rule {
                 Some((eps, metric)) => format!(
                     "speed domains along {}: {metric} of each model, eps = {eps}",
@@ -470,6 +476,8 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 cells,
                 band,
                 title,
+                beyond_validity: beyond,
+                validity_ratio: validity_ratio_of(&dir),
             };
             plot::draw_profile(&profile, out).map_err(write)?;
             Ok(format!("profile written to {}", out.display()))

@@ -20,6 +20,8 @@ pub struct PointSummary {
     pub state: MapCell,
     pub d_rr: f64,
     pub d_rf: f64,
+    /// the verdict rests on a run beyond the model's validity (domains.csv `beyond_validity`)
+    pub beyond_validity: bool,
 }
 
 /// An error while writing the files of a sweep: which file and why.
@@ -149,6 +151,8 @@ struct Cell {
     min: f64,
     invalid: u32,
     diverged: u32,
+    /// a value that fell in it came from a run beyond the model's validity
+    beyond: bool,
 }
 
 impl Cell {
@@ -159,6 +163,7 @@ impl Cell {
         min: f64::INFINITY,
         invalid: 0,
         diverged: 0,
+        beyond: false,
     };
 
     fn add(&mut self, v: f64) {
@@ -212,6 +217,8 @@ pub struct FinishedStudy {
     pub heatmap_cells: Vec<Vec<f64>>,
     /// per heatmap, why a cell has no value (same order as `heatmap_cells`)
     pub heatmap_gaps: Vec<Vec<MapCell>>,
+    /// per heatmap, whether a value in the cell came from a run beyond validity (same order)
+    pub heatmap_beyond: Vec<Vec<bool>>,
     /// one-axis studies: per point, per model of the plan, the domain metric's values (per
     /// joint, or the tip error alone); NaN where the model has none
     pub profile: Vec<Vec<Vec<f64>>>,
@@ -261,6 +268,8 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
         column(&h, "d_RF", &dpath)?,
         column(&h, "reason", &dpath)?,
     );
+    // A folder written before the column existed reads as nothing beyond validity.
+    let cbeyond = h.iter().position(|c| c == "beyond_validity");
     let bad = |path: &Path, line: usize| StudyError::Parse {
         path: path.to_path_buf(),
         message: format!("row {line} is not a row of this sweep"),
@@ -281,6 +290,7 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
             state,
             d_rr: f(crr),
             d_rf: f(crf),
+            beyond_validity: cbeyond.is_some_and(|c| &rec[c] == "true"),
         });
     }
     let rpath = dir.join("results.csv");
@@ -291,6 +301,7 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
         column(&h, "valid", &rpath)?,
         column(&h, "diverged", &rpath)?,
     );
+    let cbeyond = h.iter().position(|c| c == "beyond_validity");
     let metric_cols: Vec<usize> = plan
         .heatmaps
         .iter()
@@ -361,7 +372,10 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
                 let nx = plan.grid.axes[hm.x_axis].values.len();
                 let cell = &mut cells[k][coords[hm.y_axis] * nx + coords[hm.x_axis]];
                 match rec[metric_cols[k]].parse::<f64>() {
-                    Ok(v) => cell.add(v),
+                    Ok(v) => {
+                        cell.add(v);
+                        cell.beyond |= cbeyond.is_some_and(|c| &rec[c] == "true");
+                    }
                     Err(_) if &rec[cvalid] == "false" => cell.invalid += 1,
                     Err(_) if &rec[cdiv] == "true" => cell.diverged += 1,
                     Err(_) => {}
@@ -402,6 +416,10 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
         .iter()
         .map(|cells| cells.iter().map(Cell::gap).collect())
         .collect();
+    let heatmap_beyond = cells
+        .iter()
+        .map(|cells| cells.iter().map(|c| c.beyond).collect())
+        .collect();
     let comparison = rf_ff
         .into_iter()
         .filter_map(|(point, [rf, ff])| {
@@ -420,6 +438,7 @@ pub fn read_back(plan: &Plan, dir: &Path) -> Result<FinishedStudy, StudyError> {
         summaries,
         heatmap_cells,
         heatmap_gaps,
+        heatmap_beyond,
         profile,
         comparison,
     })
@@ -679,16 +698,19 @@ pub fn write_pictures(
 ) -> Result<Vec<PathBuf>, StudyError> {
     let mut files = vec![];
     let curves = boundary_curves(plan, bounds);
-    for ((h, z), gaps) in plan
+    let ratio = Some(plan.base.metrics.validity_ratio);
+    for (((h, z), gaps), beyond) in plan
         .heatmaps
         .iter()
         .zip(&finished.heatmap_cells)
         .zip(&finished.heatmap_gaps)
+        .zip(&finished.heatmap_beyond)
     {
         let (x, y) = (plot_axis(plan, h.x_axis), plot_axis(plan, h.y_axis));
         let nx = x.values.len().max(1);
         let rows: Vec<Vec<f64>> = z.chunks(nx).map(|r| r.to_vec()).collect();
         let status: Vec<Vec<MapCell>> = gaps.chunks(nx).map(|r| r.to_vec()).collect();
+        let beyond: Vec<Vec<bool>> = beyond.chunks(nx).map(|r| r.to_vec()).collect();
         let slice = match &h.slice {
             Slice::Reduce(r) => format!(", {} over other axes", format!("{r:?}").to_lowercase()),
             Slice::At(at) => {
@@ -727,6 +749,8 @@ pub fn write_pictures(
                 "{}{slice}",
                 labels::metric_title(&h.spec.metric, &h.spec.model)
             ),
+            beyond_validity: beyond,
+            validity_ratio: ratio,
         };
         let own_curves: &[Curve] = if h.x_axis == 0 && h.y_axis == 1 {
             &curves
@@ -751,6 +775,8 @@ pub fn write_pictures(
         // Worst (most flexible) label over any further axes: the conservative reading; a cell
         // without any verdict shows why (diverged outranks impossible).
         let mut cells: Vec<Vec<MapCell>> = vec![vec![MapCell::Undecided; nx]; ny];
+        // Hatched where any point of the cell has a verdict beyond validity.
+        let mut beyond = vec![vec![false; nx]; ny];
         let rank = |c: MapCell| match c {
             MapCell::Domain(l) => 10 + l as i32,
             MapCell::Diverged => 2,
@@ -764,6 +790,7 @@ pub fn write_pictures(
             if rank(s.state) > rank(*cell) {
                 *cell = s.state;
             }
+            beyond[c[1]][c[0]] |= s.beyond_validity;
         }
         let title = if plan.grid.axes.len() > 2 {
             let others: Vec<&str> = plan.grid.axes[2..]
@@ -785,6 +812,8 @@ pub fn write_pictures(
             y: plot_axis(plan, 1),
             cells,
             title,
+            beyond_validity: beyond,
+            validity_ratio: ratio,
         };
         for ext in ["png", "svg"] {
             let path = dir.join(format!("domain_map.{ext}"));
@@ -803,14 +832,15 @@ pub fn write_pictures(
     Ok(files)
 }
 
-/// The profile of a one-axis study: per joint (or the tip), the domain metric of every model
-/// against the axis, the band of +-eps around the truth model, each point's domain behind.
-fn one_axis_profile(plan: &Plan, finished: &FinishedStudy) -> plot::Profile {
-    let n = plan.n_links();
-    let metric = &plan.base.metrics.domain_metric;
-    let columns = domain_metric_columns(metric, n);
-    let truth = crate::simulate::domain_models(n)[2].clone();
-    let panels = columns
+/// The panels of a domain profile: one per column of the domain metric (per joint, or the
+/// tip), each model's values along the axis; `values(k, m)`: column `k` of model `m`, one
+/// value per point (NaN = none). A study and `sweep plot` draw their profiles with these.
+pub fn profile_panels(
+    columns: &[String],
+    models: &[String],
+    values: impl Fn(usize, usize) -> Vec<f64>,
+) -> Vec<plot::ProfilePanel> {
+    columns
         .iter()
         .enumerate()
         .map(|(k, col)| {
@@ -822,22 +852,36 @@ fn one_axis_profile(plan: &Plan, finished: &FinishedStudy) -> plot::Profile {
                     format!("{col} [{unit}]")
                 },
                 caption: labels::metric_title(col, ""),
-                series: plan
-                    .models
+                series: models
                     .iter()
                     .enumerate()
-                    .map(|(m, name)| {
-                        let v = finished.profile.iter().map(|per| per[m][k]).collect();
-                        (name.clone(), v)
-                    })
+                    .map(|(m, name)| (name.clone(), values(k, m)))
                     .collect(),
             }
         })
-        .collect();
+        .collect()
+}
+
+/// The profile of a one-axis study: per joint (or the tip), the domain metric of every model
+/// against the axis, the band of +-eps around the truth model, each point's domain behind,
+/// hatched where the verdict rests on a run beyond validity.
+fn one_axis_profile(plan: &Plan, finished: &FinishedStudy) -> plot::Profile {
+    let n = plan.n_links();
+    let metric = &plan.base.metrics.domain_metric;
+    let columns = domain_metric_columns(metric, n);
+    let truth = crate::simulate::domain_models(n)[2].clone();
+    let panels = profile_panels(&columns, &plan.models, |k, m| {
+        finished.profile.iter().map(|per| per[m][k]).collect()
+    });
     let cells = finished
         .summaries
         .iter()
         .map(|s| s.map_or(MapCell::Undecided, |s| s.state))
+        .collect();
+    let beyond_validity = finished
+        .summaries
+        .iter()
+        .map(|s| s.is_some_and(|s| s.beyond_validity))
         .collect();
     let eps = plan.base.metrics.eps;
     plot::Profile {
@@ -851,6 +895,8 @@ fn one_axis_profile(plan: &Plan, finished: &FinishedStudy) -> plot::Profile {
             crate::simulate::domain_models(n)[0],
             crate::simulate::domain_models(n)[1],
         ),
+        beyond_validity,
+        validity_ratio: Some(plan.base.metrics.validity_ratio),
     }
 }
 

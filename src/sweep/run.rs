@@ -6,7 +6,7 @@
 //! and per-point summaries of a few numbers (domain, distances, heatmap cells).
 
 use super::plan::{metric_columns, Plan, PointSetup};
-use crate::metrics::{classify, DomainDecision, DomainMetric, Metrics};
+use crate::metrics::{classify, Domain, DomainDecision, DomainMetric, Metrics};
 use crate::simulate::{domain_models, Outcome, RunStats};
 use rayon::prelude::*;
 use std::io::Write;
@@ -41,6 +41,10 @@ pub struct ItemResult {
 pub struct PointDomain {
     pub decision: Option<DomainDecision>,
     pub reason: String,
+    /// with a decision: whether a model the rule consulted for it ran beyond the beam model's
+    /// validity (`beyond_validity` of its row): the all-flexible truth and the all-rigid model
+    /// always, the intermediate model when the point is not rigid
+    pub beyond_validity: bool,
 }
 
 /// Counts for the summary line and the manifest.
@@ -201,47 +205,48 @@ fn run_items(
 }
 
 /// The domain decision of a point from its items (`results` holds every model of the point).
+/// The verdict rests on a run beyond validity when a model whose distance decided it is beyond:
+/// rigid is decided by RR against FF; semi-elastic and flexible by RR, then RF, against FF.
 pub fn point_domain(plan: &Plan, results: &[ItemResult]) -> PointDomain {
     let wanted = domain_models(plan.n_links());
-    let mut found: Vec<Option<&ItemResult>> = vec![None; 3];
-    for (k, w) in wanted.iter().enumerate() {
-        found[k] = results.iter().find(|r| plan.models[r.model] == *w);
-    }
-    if found.iter().any(|f| f.is_none()) {
-        return PointDomain {
-            decision: None,
-            reason: format!("needs models {}", wanted.join(", ")),
-        };
+    let none = |reason: String| PointDomain {
+        decision: None,
+        reason,
+        beyond_validity: false,
+    };
+    let mut found: Vec<&ItemResult> = vec![];
+    for w in &wanted {
+        match results.iter().find(|r| plan.models[r.model] == *w) {
+            Some(r) => found.push(r),
+            None => return none(format!("needs models {}", wanted.join(", "))),
+        }
     }
     let mut metrics = vec![];
     for (k, f) in found.iter().enumerate() {
-        let f = f.expect("checked");
         match (&f.status, &f.metrics) {
             (Status::Completed, Some(m)) => metrics.push(m),
-            (Status::Invalid(reason), _) => {
-                return PointDomain {
-                    decision: None,
-                    reason: format!("invalid: {reason}"),
-                }
-            }
-            _ => {
-                return PointDomain {
-                    decision: None,
-                    reason: format!("{} diverged", wanted[k]),
-                }
-            }
+            (Status::Invalid(reason), _) => return none(format!("invalid: {reason}")),
+            _ => return none(format!("{} diverged", wanted[k])),
         }
     }
     let metric =
         DomainMetric::parse(&plan.base.metrics.domain_metric).unwrap_or(DomainMetric::ErrPct);
+    let one_link = plan.n_links() == 1;
+    let decision = classify(
+        metrics[0],
+        (!one_link).then_some(metrics[1]),
+        metrics[2],
+        metric,
+        plan.base.metrics.eps,
+    );
+    let consulted: &[usize] = if decision.domain == Domain::Rigid || one_link {
+        &[0, 2]
+    } else {
+        &[0, 1, 2]
+    };
     PointDomain {
-        decision: Some(classify(
-            metrics[0],
-            (plan.n_links() > 1).then_some(metrics[1]),
-            metrics[2],
-            metric,
-            plan.base.metrics.eps,
-        )),
+        beyond_validity: consulted.iter().any(|k| metrics[*k].beyond_validity),
+        decision: Some(decision),
         reason: String::new(),
     }
 }
@@ -326,13 +331,23 @@ pub fn domains_header(plan: &Plan) -> Vec<String> {
     h.extend(plan.axis_names());
     h.extend(plan.derived_names.iter().cloned());
     h.extend(
-        ["domain", "d_RR", "d_RF", "e_RR", "e_RF", "e_FF", "reason"]
-            .iter()
-            .map(|s| s.to_string()),
+        [
+            "domain",
+            "d_RR",
+            "d_RF",
+            "e_RR",
+            "e_RF",
+            "e_FF",
+            "beyond_validity",
+            "reason",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
     );
     h
 }
 
+/// A row of `domains.csv`; `beyond_validity` is empty where the point has no verdict.
 pub fn domains_row(point: usize, setup: &PointSetup, d: &PointDomain) -> Vec<String> {
     let mut row = vec![point.to_string()];
     row.extend(setup.labels.iter().cloned());
@@ -341,10 +356,11 @@ pub fn domains_row(point: usize, setup: &PointSetup, d: &PointDomain) -> Vec<Str
         Some(dd) => {
             row.push(dd.domain.as_str().into());
             row.extend([dd.d_rr, dd.d_rf, dd.e_rr, dd.e_rf, dd.e_ff].map(num));
+            row.push(d.beyond_validity.to_string());
             row.push(String::new());
         }
         None => {
-            row.extend(std::iter::repeat_n(String::new(), 6));
+            row.extend(std::iter::repeat_n(String::new(), 7));
             row.push(d.reason.clone());
         }
     }
