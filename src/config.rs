@@ -130,6 +130,21 @@ pub struct LinkConfig {
     /// Pa, > 0; `None`: no yield check.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub yield_strength: Option<f64>,
+    /// How a flexible link's centreline moves: the floating-frame beam or the geometrically
+    /// exact one (docs/physics.md, "Link kinematics: floating or exact").
+    #[serde(default)]
+    pub kinematics: Kinematics,
+}
+
+/// Kinematics of a flexible link.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Kinematics {
+    /// Floating frame, transverse deflection `w` with quadratic foreshortening (second order).
+    #[default]
+    Floating,
+    /// Inextensible Euler-Bernoulli centreline, exact in its rotation `theta(s)`.
+    Exact,
 }
 
 /// One revolute joint and the motor that drives it.

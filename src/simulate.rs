@@ -672,6 +672,13 @@ impl Scenario {
     ) -> Result<ModelRun, SimError> {
         let x0 = self.initial_coordinates(chain)?;
         let (dt, omega_max) = self.step_for(chain, &x0);
+        // The compiled form has floating-frame links only: a chain with an exact link runs in
+        // the point form (docs/physics.md, "Link kinematics: floating or exact").
+        let form = if chain.has_exact() {
+            RhsForm::Points
+        } else {
+            form
+        };
         let compiled = match form {
             RhsForm::Compiled => Some((CompiledChain::new(chain), CompiledChain::new(rigid))),
             RhsForm::Points => None,

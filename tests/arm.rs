@@ -17,6 +17,7 @@ fn paper_link() -> LinkParams {
         zeta: 0.0,
         outer_fibre: None,
         yield_strength: None,
+        kinematics: Default::default(),
     }
 }
 

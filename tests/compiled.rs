@@ -16,6 +16,7 @@ fn link(elements: usize, modes: Option<usize>, length: f64) -> LinkParams {
         zeta: 0.01,
         outer_fibre: None,
         yield_strength: None,
+        kinematics: Default::default(),
     }
 }
 

@@ -19,6 +19,7 @@ fn strip(elements: usize) -> LinkParams {
         zeta: 0.0,
         outer_fibre: None,
         yield_strength: None,
+        kinematics: Default::default(),
     }
 }
 

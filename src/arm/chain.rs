@@ -13,7 +13,8 @@
 //! `x`: 2 points over the link are exact.
 
 use super::beam::{gauss_legendre_unit, BeamFe, BeamProps};
-use super::{ArmParams, LinkParams};
+use super::exact::{ExactLink, ExactScratch, LocalPoint};
+use super::{ArmParams, Kinematics, LinkParams};
 use nalgebra::{DMatrix, DVector};
 
 /// One material sample of a link: where it is, how much mass it stands for, and the linear maps
@@ -56,6 +57,10 @@ pub struct LinkModel {
     /// first clamped-free frequency with what the link carries at its tip, rad/s (flexible only)
     pub omega1: f64,
     pub mass: f64,
+    /// The geometrically exact kinematics (`src/arm/exact.rs`), when the link has them: then
+    /// `points` and `tip` are not used by this file (they keep the floating link's tables, which
+    /// only the compiled form and the GPU packer read, and neither takes an exact link).
+    exact: Option<ExactLink>,
 }
 
 /// A read-only view of one mass point, for packing the GPU tables (`crate::backend::packed`).
@@ -99,6 +104,11 @@ impl LinkModel {
     pub fn curvature_rows(&self) -> &[Vec<f64>] {
         &self.curvature_rows
     }
+
+    /// Whether the link has the geometrically exact kinematics.
+    pub fn is_exact(&self) -> bool {
+        self.exact.is_some()
+    }
 }
 
 /// The compiled chain of one model (e.g. `RF`) of one arm.
@@ -124,6 +134,9 @@ pub struct Workspace {
     joy: Vec<f64>,
     a_phi: Vec<f64>,
     se: Vec<f64>,
+    /// rates of zero, for the gravity forces
+    zero: Vec<f64>,
+    exact: ExactScratch,
     /// mass matrix and bias of [`Chain::inverse_dynamics`]
     m: DMatrix<f64>,
     bias: Vec<f64>,
@@ -139,6 +152,8 @@ impl Workspace {
             joy: z.clone(),
             a_phi: z.clone(),
             se: vec![0.0; 64.max(ndof)],
+            zero: z.clone(),
+            exact: ExactScratch::new(ndof),
             m: DMatrix::zeros(ndof, ndof),
             bias: z,
         }
@@ -163,7 +178,16 @@ impl Chain {
             let (tip_mass, tip_inertia) = arm.tip_load(i);
             let hub = arm.joints[i].hub_inertia;
             let link = if flexible[i] {
-                build_flexible(lp, tip_mass, tip_inertia, hub, e_off, arm.foreshortening)
+                let exact = lp.kinematics == Kinematics::Exact;
+                build_flexible(
+                    lp,
+                    tip_mass,
+                    tip_inertia,
+                    hub,
+                    e_off,
+                    arm.foreshortening,
+                    exact,
+                )
             } else {
                 build_rigid(lp, tip_mass, tip_inertia, hub, e_off)
             };
@@ -199,6 +223,11 @@ impl Chain {
         self.ndof == self.n_joints
     }
 
+    /// Whether any link has the geometrically exact kinematics (the point form only).
+    pub fn has_exact(&self) -> bool {
+        self.links.iter().any(LinkModel::is_exact)
+    }
+
     /// Mass matrix `M(x)` and bias `sum dm J^T (Jdot xd + [0, g])` at state `(x, xd)`.
     /// `m` must be `ndof` square; it is overwritten (both triangles).
     pub fn mass_and_bias(
@@ -209,8 +238,30 @@ impl Chain {
         bias: &mut [f64],
         ws: &mut Workspace,
     ) {
+        self.assemble(x, xd, Some(m.as_mut_slice()), bias, ws);
+    }
+
+    /// The generalized gravity forces at rest, `sum dm J^T [0, g]` (the bias at `xd = 0`),
+    /// without the mass matrix: what the static equilibrium needs.
+    pub fn gravity_forces(&self, x: &[f64], out: &mut [f64], ws: &mut Workspace) {
+        let zero = std::mem::take(&mut ws.zero);
+        self.assemble(x, &zero, None, out, ws);
+        ws.zero = zero;
+    }
+
+    /// [`mass_and_bias`](Self::mass_and_bias), the mass matrix only when `m` is given.
+    fn assemble(
+        &self,
+        x: &[f64],
+        xd: &[f64],
+        mut msl: Option<&mut [f64]>,
+        bias: &mut [f64],
+        ws: &mut Workspace,
+    ) {
         let ndof = self.ndof;
-        m.fill(0.0);
+        if let Some(m) = msl.as_deref_mut() {
+            m.fill(0.0);
+        }
         bias[..ndof].fill(0.0);
         ws.jox.fill(0.0);
         ws.joy.fill(0.0);
@@ -219,7 +270,6 @@ impl Chain {
         let mut phi = 0.0;
         let mut phid = 0.0;
         let g = self.g;
-        let msl = m.as_mut_slice();
         for (i, link) in self.links.iter().enumerate() {
             // Joint i: the link's base frame turns by q_i relative to the previous tip tangent.
             phi += x[i];
@@ -231,30 +281,83 @@ impl Chain {
             let ed = &xd[link.e_off..link.e_off + link.dim];
 
             if link.hub_inertia > 0.0 {
-                add_rotary(msl, ndof, active, &ws.a_phi, link.hub_inertia);
+                add_rotary(
+                    msl.as_deref_mut(),
+                    ndof,
+                    active,
+                    &ws.a_phi,
+                    link.hub_inertia,
+                );
             }
             let fs = self.foreshortening;
             let rot = (c, s);
-            for p in &link.points {
-                let (ax, ay) = point_kinematics(fs, link, p, e, ed, rot, phid, (acox, acoy), ws);
-                accumulate(msl, bias, ndof, active, &ws.jx, &ws.jy, p.dm, ax, ay + g);
-            }
-            // The tip: its point mass, and the origin of the next link (carry J and a_c).
-            let (ax, ay) =
-                point_kinematics(fs, link, &link.tip, e, ed, rot, phid, (acox, acoy), ws);
-            if link.tip_mass > 0.0 {
-                accumulate(
-                    msl,
-                    bias,
-                    ndof,
-                    active,
-                    &ws.jx,
-                    &ws.jy,
-                    link.tip_mass,
-                    ax,
-                    ay + g,
-                );
-            }
+            let (ax, ay) = if let Some(ex) = &link.exact {
+                // Positions, Jacobians and a_c in the base frame from exact.rs, composed here.
+                let Workspace {
+                    jx,
+                    jy,
+                    jox,
+                    joy,
+                    a_phi,
+                    exact,
+                    ..
+                } = &mut *ws;
+                let mut tip_acc = (0.0, 0.0);
+                let frame = Frame {
+                    e_off: link.e_off,
+                    rot,
+                    phid,
+                    acc_o: (acox, acoy),
+                    jox,
+                    joy,
+                    a_phi,
+                };
+                ex.visit(e, ed, exact, |lp| {
+                    let (ax, ay) = frame.compose(lp, jx, jy);
+                    let dm = if lp.tip { link.tip_mass } else { lp.dm };
+                    if lp.tip {
+                        tip_acc = (ax, ay);
+                    }
+                    if dm > 0.0 {
+                        accumulate(
+                            msl.as_deref_mut(),
+                            bias,
+                            ndof,
+                            active,
+                            jx,
+                            jy,
+                            dm,
+                            ax,
+                            ay + g,
+                        );
+                    }
+                });
+                tip_acc
+            } else {
+                for p in &link.points {
+                    let (ax, ay) =
+                        point_kinematics(fs, link, p, e, ed, rot, phid, (acox, acoy), ws);
+                    let m = msl.as_deref_mut();
+                    accumulate(m, bias, ndof, active, &ws.jx, &ws.jy, p.dm, ax, ay + g);
+                }
+                // The tip: its point mass, and the origin of the next link (carry J and a_c).
+                let (ax, ay) =
+                    point_kinematics(fs, link, &link.tip, e, ed, rot, phid, (acox, acoy), ws);
+                if link.tip_mass > 0.0 {
+                    accumulate(
+                        msl.as_deref_mut(),
+                        bias,
+                        ndof,
+                        active,
+                        &ws.jx,
+                        &ws.jy,
+                        link.tip_mass,
+                        ax,
+                        ay + g,
+                    );
+                }
+                (ax, ay)
+            };
             acox = ax;
             acoy = ay;
             for &k in active {
@@ -274,10 +377,17 @@ impl Chain {
                 phid += sloped;
             }
             if link.tip_inertia > 0.0 {
-                add_rotary(msl, ndof, active, &ws.a_phi, link.tip_inertia);
+                add_rotary(
+                    msl.as_deref_mut(),
+                    ndof,
+                    active,
+                    &ws.a_phi,
+                    link.tip_inertia,
+                );
             }
         }
         // Only the upper triangle was accumulated.
+        let Some(msl) = msl else { return };
         for b in 0..ndof {
             for a in (b + 1)..ndof {
                 msl[a + b * ndof] = msl[b + a * ndof];
@@ -311,13 +421,19 @@ impl Chain {
         for (i, link) in self.links.iter().enumerate() {
             phi += x[i];
             let e = &x[link.e_off..link.e_off + link.dim];
-            let w = dot(&link.tip.w_row, e);
-            let u = if self.foreshortening && !link.tip.s.is_empty() {
-                -0.5 * quad_form(&link.tip.s, e)
-            } else {
-                0.0
+            let (px, py) = match &link.exact {
+                Some(ex) => ex.tip_position(e),
+                None => {
+                    let w = dot(&link.tip.w_row, e);
+                    let u = if self.foreshortening && !link.tip.s.is_empty() {
+                        -0.5 * quad_form(&link.tip.s, e)
+                    } else {
+                        0.0
+                    };
+                    (link.length + u, w)
+                }
             };
-            let (px, py) = (link.length + u, w);
+            let w = py;
             let (c, s) = (phi.cos(), phi.sin());
             ox += c * px - s * py;
             oy += s * px + c * py;
@@ -474,9 +590,48 @@ fn point_kinematics(
     (ax, ay)
 }
 
+/// The frame a link's points are composed in: the link's base turns by `phi` (`rot` = its
+/// cosine and sine) at `phid`, its origin has Jacobian `(jox, joy)` and velocity-product
+/// acceleration `acc_o`.
+struct Frame<'a> {
+    e_off: usize,
+    rot: (f64, f64),
+    phid: f64,
+    acc_o: (f64, f64),
+    jox: &'a [f64],
+    joy: &'a [f64],
+    a_phi: &'a [f64],
+}
+
+impl Frame<'_> {
+    /// Jacobian rows (into `jx`, `jy`) and `a_c` of a point given in the base frame, as
+    /// [`point_kinematics`] does for a floating-frame point.
+    #[inline]
+    fn compose(&self, lp: &LocalPoint, jx: &mut [f64], jy: &mut [f64]) -> (f64, f64) {
+        let (c, s) = self.rot;
+        let ((px, py), (vx, vy), (lax, lay)) = (lp.p, lp.v, lp.a);
+        let (rpx, rpy) = (c * px - s * py, s * px + c * py);
+        let (rvx, rvy) = (c * vx - s * vy, s * vx + c * vy);
+        for k in 0..jx.len() {
+            jx[k] = self.jox[k] - rpy * self.a_phi[k];
+            jy[k] = self.joy[k] + rpx * self.a_phi[k];
+        }
+        let o = self.e_off;
+        for (a, (dx, dy)) in lp.jx.iter().zip(lp.jy).enumerate() {
+            jx[o + a] += c * dx - s * dy;
+            jy[o + a] += s * dx + c * dy;
+        }
+        let phid = self.phid;
+        let (ax0, ay0) = self.acc_o;
+        let ax = ax0 - phid * phid * rpx - 2.0 * phid * rvy + c * lax - s * lay;
+        let ay = ay0 - phid * phid * rpy + 2.0 * phid * rvx + s * lax + c * lay;
+        (ax, ay)
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn accumulate(
-    m: &mut [f64],
+    mut m: Option<&mut [f64]>,
     bias: &mut [f64],
     ndof: usize,
     active: &[usize],
@@ -489,6 +644,7 @@ fn accumulate(
     for (ia, &a) in active.iter().enumerate() {
         let (xa, ya) = (dm * jx[a], dm * jy[a]);
         bias[a] += xa * fx + ya * fy;
+        let Some(m) = m.as_deref_mut() else { continue };
         if xa == 0.0 && ya == 0.0 {
             continue;
         }
@@ -500,7 +656,8 @@ fn accumulate(
     }
 }
 
-fn add_rotary(m: &mut [f64], ndof: usize, active: &[usize], a_phi: &[f64], inertia: f64) {
+fn add_rotary(m: Option<&mut [f64]>, ndof: usize, active: &[usize], a_phi: &[f64], inertia: f64) {
+    let Some(m) = m else { return };
     for (ia, &a) in active.iter().enumerate() {
         let va = inertia * a_phi[a];
         if va == 0.0 {
@@ -554,6 +711,7 @@ fn build_rigid(
         yield_strength: lp.yield_strength,
         omega1: f64::INFINITY,
         mass,
+        exact: None,
     }
 }
 
@@ -576,6 +734,7 @@ fn build_flexible(
     hub: f64,
     e_off: usize,
     foreshortening: bool,
+    exact: bool,
 ) -> LinkModel {
     let beam = beam_of(lp, tip_mass, tip_inertia);
     let nodal = beam.dim();
@@ -662,5 +821,6 @@ fn build_flexible(
         yield_strength: lp.yield_strength,
         omega1,
         mass: rho_a * lp.length,
+        exact: exact.then(|| ExactLink::new(&beam, &basis, lp.modes.is_some())),
     }
 }

@@ -4,13 +4,16 @@
 pub mod beam;
 pub mod chain;
 pub mod compiled;
+pub mod exact;
 pub mod modes;
 pub mod spin;
+pub mod statics;
 
 pub use chain::{Chain, Workspace};
 pub use compiled::{CompiledChain, CompiledWorkspace, Nonlinear};
 
 use crate::config::ArmConfig;
+pub use crate::config::Kinematics;
 
 /// One link's physical parameters (SI units).
 #[derive(Debug, Clone, PartialEq)]
@@ -35,6 +38,8 @@ pub struct LinkParams {
     pub outer_fibre: Option<f64>,
     /// Pa
     pub yield_strength: Option<f64>,
+    /// floating-frame beam (today's) or geometrically exact centreline, when flexible
+    pub kinematics: Kinematics,
 }
 
 impl LinkParams {
@@ -94,6 +99,7 @@ impl ArmParams {
                 zeta: l.zeta,
                 outer_fibre: l.outer_fibre,
                 yield_strength: l.yield_strength,
+                kinematics: l.kinematics,
             })
             .collect();
         let joints = c

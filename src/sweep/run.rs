@@ -100,6 +100,9 @@ pub fn item_from_run(
     r
 }
 
+/// The once-per-run notice that exact links leave the GPU.
+static EXACT_ON_CPU: std::sync::Once = std::sync::Once::new();
+
 /// Where the simulations of a sweep run.
 pub enum Engine<'a> {
     /// every item on the CPU path (f64, rayon)
@@ -159,6 +162,12 @@ fn run_items(
             .par_iter()
             .map(|(b, m)| {
                 let s = setups[*b].scenario.as_ref().ok()?;
+                if crate::backend::has_exact_link(s, &plan.models[*m]) {
+                    EXACT_ON_CPU.call_once(|| {
+                        eprintln!("note: models with an exact link run on the CPU (the WGSL kernel has floating-frame links only)")
+                    });
+                    return None;
+                }
                 crate::backend::packed::pack(s, &plan.models[*m]).ok()
             })
             .collect();
