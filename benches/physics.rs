@@ -1,6 +1,7 @@
 //! The physics' cost: one right-hand-side evaluation (mass matrix, bias, Cholesky solve) in the
 //! point form and the compiled form, its growth with the elements per link, the two forms of
-//! the foreshortening terms, and one whole 0.6 s FF simulation of the paper arm.
+//! the foreshortening terms, floating against exact link kinematics, and one whole 0.6 s FF
+//! simulation of the paper arm.
 //! `cargo bench --bench physics` (it ends with a table of one FF RHS against N_e).
 
 use criterion::Criterion;
@@ -78,6 +79,27 @@ fn rhs(c: &mut Criterion) {
         group.bench_function(format!("{label}, ndof {n}, compiled"), |b| {
             b.iter(r.eval(Some(CompiledChain::new(&r.chain))))
         });
+    }
+    group.finish();
+}
+
+/// One FF RHS in the point form with floating-frame and with geometrically exact links
+/// (docs/physics.md, "Link kinematics: floating or exact"; target: exact within 3x).
+fn kinematics(c: &mut Criterion) {
+    let mut group = c.benchmark_group("FF rhs, link kinematics (point form)");
+    for (label, sets) in [
+        ("full FE (4 elements)", vec![]),
+        ("2 modes", both_links("modes", 2)),
+    ] {
+        for kin in ["floating", "exact"] {
+            let mut sets = sets.clone();
+            sets.extend((0..2).map(|i| (format!("arm.links.{i}.kinematics"), kin.to_string())));
+            let r = Rhs::new(&paper(&sets));
+            let n = r.chain.ndof;
+            group.bench_function(format!("{label}, ndof {n}, {kin}"), |b| {
+                b.iter(r.eval(None))
+            });
+        }
     }
     group.finish();
 }
@@ -189,6 +211,7 @@ fn elements_table() {
 fn main() {
     let mut c = Criterion::default().configure_from_args();
     rhs(&mut c);
+    kinematics(&mut c);
     forms(&mut c);
     simulation(&mut c);
     c.final_summary();
