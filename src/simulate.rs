@@ -79,7 +79,8 @@ pub enum SimError {
     #[error(
         "static state under gravity: link {link} deflects {deflection:.3} m at its tip, more than \
          its length {length} m; the floating-frame beam is a moderate-deflection model (trusted \
-         to about 10 % of the length): stiffen the link, lighten its load or start `undeformed`"
+         to about 10 % of the length): stiffen the link, lighten its load, make it \
+         `kinematics = \"exact\"` or start `undeformed`"
     )]
     AbsurdStatic {
         link: usize,

@@ -52,7 +52,7 @@ fn syntax_error_names_file_line_and_column() {
         "simulate",
         &|p| p.replace("t_f = 0.6", "t_f = = 0.6"),
         &[],
-        &["syntax.toml, line 58, column 7", "syntax"],
+        &["syntax.toml, line 59, column 7", "syntax"],
     );
 }
 

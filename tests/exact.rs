@@ -169,6 +169,15 @@ fn the_kinematics_key_is_checked_and_set_from_the_command_line() {
 }
 
 #[test]
+fn jobs_with_an_exact_flexible_link_leave_the_gpu() {
+    let s = paper_with(&[("arm.links.0.kinematics", "exact")]);
+    let exact = |model| flexsweep::backend::has_exact_link(&s, model);
+    assert!(exact("FF") && exact("FR"));
+    assert!(!exact("RF") && !exact("RR"));
+    assert!(!flexsweep::backend::has_exact_link(&paper_with(&[]), "FF"));
+}
+
+#[test]
 fn small_deflections_agree_with_the_floating_link() {
     // The paper case with every E x 100: deflections of a few mm, where the two kinematics
     // differ at third order.
