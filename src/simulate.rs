@@ -79,7 +79,8 @@ pub enum SimError {
     #[error(
         "static state under gravity: link {link} deflects {deflection:.3} m at its tip, more than \
          its length {length} m; the floating-frame beam is a moderate-deflection model (trusted \
-         to about 10 % of the length): stiffen the link, lighten its load or start `undeformed`"
+         to about 10 % of the length): stiffen the link, lighten its load, make it \
+         `kinematics = \"exact\"` or start `undeformed`"
     )]
     AbsurdStatic {
         link: usize,
@@ -672,6 +673,13 @@ impl Scenario {
     ) -> Result<ModelRun, SimError> {
         let x0 = self.initial_coordinates(chain)?;
         let (dt, omega_max) = self.step_for(chain, &x0);
+        // The compiled form has floating-frame links only: a chain with an exact link runs in
+        // the point form (docs/physics.md, "Link kinematics: floating or exact").
+        let form = if chain.has_exact() {
+            RhsForm::Points
+        } else {
+            form
+        };
         let compiled = match form {
             RhsForm::Compiled => Some((CompiledChain::new(chain), CompiledChain::new(rigid))),
             RhsForm::Points => None,
