@@ -74,7 +74,31 @@ var<private> k1: array<f32, K_STATE_SZ>;
 var<private> k: array<f32, K_STATE_SZ>;
 var<private> acc: array<f32, K_STATE_SZ>;
 var<private> ytmp: array<f32, K_STATE_SZ>;
-// Carried from one link to the next by mb_link and td_link.
+// Scratch of a compiled link (cl_link, cl_tensor), sized for the largest: the frame's
+// origin Jacobian in the link frame, and the products of the invariants with e and ed
+// (compiled.rs CompiledWorkspace, same names).
+var<private> gx: array<f32, K_DOF_SZ>;
+var<private> gy: array<f32, K_DOF_SZ>;
+var<private> cl_se: array<f32, K_DIM_SZ>;
+var<private> cl_sed: array<f32, K_DIM_SZ>;
+var<private> cl_sxe: array<f32, K_DIM_SZ>;
+var<private> cl_sxed: array<f32, K_DIM_SZ>;
+var<private> cl_nne: array<f32, K_DIM_SZ>;
+var<private> cl_nned: array<f32, K_DIM_SZ>;
+var<private> cl_vt: array<f32, K_DIM_SZ>;
+var<private> cl_uv: array<f32, K_DIM_SZ>;
+var<private> cl_wv: array<f32, K_DIM_SZ>;
+var<private> cl_un: array<f32, K_DIM_SZ>;
+var<private> cl_vjedved: array<f32, K_DIM_SZ>;
+var<private> cl_wdv: array<f32, K_DIM_SZ>;
+var<private> cl_njved: array<f32, K_DIM_SZ>;
+var<private> cl_vv: array<f32, K_DIM2_SZ>;
+var<private> cl_qee: array<f32, K_DIM2_SZ>;
+var<private> cl_qe: array<f32, K_DIM3_SZ>;
+var<private> cl_u2: f32;
+var<private> cl_uved: f32;
+var<private> cl_wedved: f32;
+// Carried from one link to the next by mb_link, cl_link and td_link.
 var<private> mb_acox: f32;
 var<private> mb_acoy: f32;
 var<private> mb_phi: f32;
@@ -366,6 +390,326 @@ fn mb_link_end(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u
     let tip_inertia = tab(base + L_TIP_INERTIA);
     if (tip_inertia > 0.0) {
         add_rotary(ndof, i, nq, e_end, tip_inertia);
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn cl_tensor must change together
+// The cubic and quartic terms of a link with foreshortening, contracting T (at `t3`) and Q
+// (at `q4`) with its coordinates (compiled.rs fn tensor_terms). Model chain only.
+fn cl_tensor(t3: u32, q4: u32, dim: u32, e_off: u32) {
+    let d = dim;
+    // qe[a,b,c] = sum_k Q_abck e_k
+    for (var abc = 0u; abc < d * d * d; abc++) {
+        var r = 0.0;
+        for (var kk = 0u; kk < d; kk++) {
+            r += tab(q4 + abc * d + kk) * x[e_off + kk];
+        }
+        cl_qe[abc] = r;
+    }
+    // qee[a,b] = sum_c qe[a,b,c] e_c
+    for (var ab = 0u; ab < d * d; ab++) {
+        var r = 0.0;
+        for (var c = 0u; c < d; c++) {
+            r += cl_qe[ab * d + c] * x[e_off + c];
+        }
+        cl_qee[ab] = r;
+    }
+    cl_u2 = 0.0;
+    cl_uved = 0.0;
+    for (var a = 0u; a < d; a++) {
+        var r = 0.0;
+        var rd = 0.0;
+        for (var b = 0u; b < d; b++) {
+            r += cl_qee[a * d + b] * x[e_off + b];
+            rd += cl_qee[a * d + b] * xd[e_off + b];
+        }
+        cl_uv[a] = -0.5 * r;
+        cl_u2 += 0.25 * x[e_off + a] * r;
+        cl_uved -= 0.5 * x[e_off + a] * rd;
+    }
+    // vv_ij = sum_b qe[i,b,j] e_b
+    for (var i = 0u; i < d; i++) {
+        for (var j = 0u; j < d; j++) {
+            var r = 0.0;
+            for (var b = 0u; b < d; b++) {
+                r += cl_qe[(i * d + b) * d + j] * x[e_off + b];
+            }
+            cl_vv[i * d + j] = r;
+        }
+    }
+    // vjedved_j = sum_cd qe[c,d,j] ed_c ed_d
+    for (var j = 0u; j < d; j++) {
+        var r = 0.0;
+        for (var c = 0u; c < d; c++) {
+            var rc = 0.0;
+            for (var dd = 0u; dd < d; dd++) {
+                rc += cl_qe[(c * d + dd) * d + j] * xd[e_off + dd];
+            }
+            r += xd[e_off + c] * rc;
+        }
+        cl_vjedved[j] = r;
+    }
+    // wv_j = T(e, j, e), wdv_j = T(ed, j, e), wedved = T(e, ed, ed)
+    cl_wedved = 0.0;
+    for (var j = 0u; j < d; j++) {
+        cl_wv[j] = 0.0;
+        cl_wdv[j] = 0.0;
+    }
+    for (var a = 0u; a < d; a++) {
+        for (var b = 0u; b < d; b++) {
+            var te = 0.0;
+            var ted = 0.0;
+            for (var c = 0u; c < d; c++) {
+                let tv = tab(t3 + (a * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            cl_wv[b] += x[e_off + a] * te;
+            cl_wdv[b] += xd[e_off + a] * te;
+            cl_wedved += x[e_off + a] * xd[e_off + b] * ted;
+        }
+    }
+    // un_j = -1/2 T(j, e, e), njved_j = T(j, e, ed)
+    for (var j = 0u; j < d; j++) {
+        var un = 0.0;
+        var nj = 0.0;
+        for (var b = 0u; b < d; b++) {
+            var te = 0.0;
+            var ted = 0.0;
+            for (var c = 0u; c < d; c++) {
+                let tv = tab(t3 + (j * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            un += x[e_off + b] * te;
+            nj += x[e_off + b] * ted;
+        }
+        cl_un[j] = -0.5 * un;
+        cl_njved[j] = nj;
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn cl_link must change together
+// Link `i` into M and the bias from its pre-integrated invariants at table offset `inv_off`
+// (compiled.rs fn link_stage; the tensor form with foreshortening), and the frame of the
+// next link. Called by the generated links_mb_* in place of mb_link_begin .. mb_link_end.
+fn cl_link(rigid: bool, ndof: u32, i: u32, base_off: u32, inv_off: u32, dim: u32, e_off: u32, n_points: u32) {
+    let nq = K_NQ;
+    let d = dim;
+    let base = tb + base_off;
+    let inv = tb + inv_off;
+    let fs = K_FS != 0u && dim > 0u;
+    let rec = link_record(dim);
+    let tip = base + L_HEAD + n_points * rec;
+    let n1 = inv + INV_HEAD;
+    let nx = n1 + d;
+    let nn = nx + d;
+    let s1 = nn + d * d;
+    let sx = s1 + d * d;
+    let t3 = sx + d * d;
+    let q4 = t3 + d * d * d;
+    let lm = tab(inv);
+    let n_prev = i + 1u + e_off - nq;
+    mb_phi += coord(rigid, i);
+    mb_phid += vel(rigid, i);
+    let phid = mb_phid;
+    a_phi[i] = 1.0;
+    let cs = sin_cos(mb_phi);
+    let sn = cs.x;
+    let c = cs.y;
+    // Origin Jacobian and acceleration in the link frame.
+    for (var ia = 0u; ia < n_prev; ia++) {
+        let kk = active_column(ia, i, nq);
+        gx[kk] = c * jox[kk] + sn * joy[kk];
+        gy[kk] = -sn * jox[kk] + c * joy[kk];
+    }
+    let g = par(P_G);
+    let a0x = c * mb_acox + sn * (mb_acoy + g);
+    let a0y = -sn * mb_acox + c * (mb_acoy + g);
+    // Quadratic terms from the invariants.
+    var w1 = 0.0;
+    var wd1 = 0.0;
+    for (var a = 0u; a < d; a++) {
+        w1 += tab(n1 + a) * coord(rigid, e_off + a);
+        wd1 += tab(n1 + a) * vel(rigid, e_off + a);
+    }
+    for (var a = 0u; a < d; a++) {
+        var r = 0.0;
+        var rd = 0.0;
+        for (var b = 0u; b < d; b++) {
+            r += tab(nn + a * d + b) * coord(rigid, e_off + b);
+            rd += tab(nn + a * d + b) * vel(rigid, e_off + b);
+        }
+        cl_nne[a] = r;
+        cl_nned[a] = rd;
+    }
+    for (var a = 0u; a < d; a++) {
+        var se = 0.0;
+        var sed = 0.0;
+        var sxe = 0.0;
+        var sxed = 0.0;
+        if (fs) {
+            for (var b = 0u; b < d; b++) {
+                se += tab(s1 + a * d + b) * coord(rigid, e_off + b);
+                sed += tab(s1 + a * d + b) * vel(rigid, e_off + b);
+                sxe += tab(sx + a * d + b) * coord(rigid, e_off + b);
+                sxed += tab(sx + a * d + b) * vel(rigid, e_off + b);
+            }
+        }
+        cl_se[a] = se;
+        cl_sed[a] = sed;
+        cl_sxe[a] = sxe;
+        cl_sxed[a] = sxed;
+    }
+    if (fs) {
+        cl_tensor(t3, q4, d, e_off);
+    } else {
+        for (var a = 0u; a < d; a++) {
+            cl_uv[a] = 0.0;
+            cl_wv[a] = 0.0;
+            cl_un[a] = 0.0;
+            cl_vjedved[a] = 0.0;
+            cl_wdv[a] = 0.0;
+            cl_njved[a] = 0.0;
+            for (var b = 0u; b < d; b++) {
+                cl_vv[a * d + b] = 0.0;
+            }
+        }
+        cl_u2 = 0.0;
+        cl_uved = 0.0;
+        cl_wedved = 0.0;
+    }
+    var e_se = 0.0;
+    var e_sxe = 0.0;
+    var e_nne = 0.0;
+    var e_sed = 0.0;
+    var ed_sed = 0.0;
+    var e_sxed = 0.0;
+    var e_nned = 0.0;
+    for (var a = 0u; a < d; a++) {
+        let e = coord(rigid, e_off + a);
+        let ed = vel(rigid, e_off + a);
+        e_se += e * cl_se[a];
+        e_sxe += e * cl_sxe[a];
+        e_nne += e * cl_nne[a];
+        e_sed += e * cl_sed[a];
+        ed_sed += ed * cl_sed[a];
+        e_sxed += e * cl_sxed[a];
+        e_nned += e * cl_nned[a];
+    }
+    let ubar = -0.5 * e_se;
+    let pbx = tab(inv + 1u) + ubar;
+    let pby = w1;
+    let ipp = tab(inv + 2u) - e_sxe + cl_u2 + e_nne + tab(base + L_HUB_INERTIA);
+    let pdbx = -e_sed;
+    let pdby = wd1;
+    let pddbx = -ed_sed;
+    let p_pd = -e_sxed - cl_uved + e_nned;
+    let ep_pdd = cl_wedved;
+    // F = int a_c dm in the link frame, H = int (E p).a_c dm.
+    let fx = lm * a0x - phid * phid * pbx - 2.0 * phid * pdby + pddbx;
+    let fy = lm * a0y - phid * phid * pby + 2.0 * phid * pdbx;
+    let epx = -pby;
+    let epy = pbx;
+    let h = epx * a0x + epy * a0y + 2.0 * phid * p_pd + ep_pdd;
+    // Rows and columns that move the frame.
+    for (var ia = 0u; ia < n_prev; ia++) {
+        let kk = active_column(ia, i, nq);
+        let gxk = gx[kk];
+        let gyk = gy[kk];
+        let ak = a_phi[kk];
+        bias[kk] += gxk * fx + gyk * fy + ak * h;
+        let gpk = gxk * epx + gyk * epy;
+        for (var ib = 0u; ib < n_prev; ib++) {
+            if (ib >= ia) {
+                let q = active_column(ib, i, nq);
+                let gxq = gx[q];
+                let gyq = gy[q];
+                let aq = a_phi[q];
+                let gpq = gxq * epx + gyq * epy;
+                m[kk + q * ndof] += lm * (gxk * gxq + gyk * gyq) + aq * gpk + ak * gpq + ak * aq * ipp;
+            }
+        }
+        for (var j = 0u; j < d; j++) {
+            // int P_j dm = (-(S1 e)_j, N1_j); int (E p).P_j = wv + nx + un
+            let epp = cl_wv[j] + tab(nx + j) + cl_un[j];
+            m[kk + (e_off + j) * ndof] += -gxk * cl_se[j] + gyk * tab(n1 + j) + ak * epp;
+        }
+    }
+    // The link's own elastic rows.
+    for (var a = 0u; a < d; a++) {
+        let row = e_off + a;
+        let pp = -cl_sxe[a] - cl_uv[a] + cl_nne[a];
+        let pepd = cl_wdv[a] - cl_njved[a];
+        let ppdd = cl_vjedved[a];
+        bias[row] += -cl_se[a] * a0x + tab(n1 + a) * a0y - phid * phid * pp + 2.0 * phid * pepd + ppdd;
+        for (var b = 0u; b < d; b++) {
+            if (b >= a) {
+                m[row + (e_off + b) * ndof] += tab(nn + a * d + b) + cl_vv[a * d + b];
+            }
+        }
+    }
+    // The tip: origin of the next link.
+    var ut = 0.0;
+    var wt = 0.0;
+    var wdt = 0.0;
+    var udt = 0.0;
+    var uddt = 0.0;
+    for (var a = 0u; a < d; a++) {
+        wt += tab(tip + 2u + a) * coord(rigid, e_off + a);
+        wdt += tab(tip + 2u + a) * vel(rigid, e_off + a);
+    }
+    if (fs) {
+        for (var a = 0u; a < d; a++) {
+            var r = 0.0;
+            var rd = 0.0;
+            for (var b = 0u; b < d; b++) {
+                r += tab(tip + 2u + d + a * d + b) * coord(rigid, e_off + b);
+                rd += tab(tip + 2u + d + a * d + b) * vel(rigid, e_off + b);
+            }
+            cl_vt[a] = r;
+            ut -= 0.5 * coord(rigid, e_off + a) * r;
+            udt -= r * vel(rigid, e_off + a);
+            uddt -= vel(rigid, e_off + a) * rd;
+        }
+    }
+    let px = tab(base + L_LENGTH) + ut;
+    let py = wt;
+    let rpx = c * px - sn * py;
+    let rpy = sn * px + c * py;
+    let rpdx = c * udt - sn * wdt;
+    let rpdy = sn * udt + c * wdt;
+    for (var ia = 0u; ia < n_prev; ia++) {
+        let kk = active_column(ia, i, nq);
+        jox[kk] -= rpy * a_phi[kk];
+        joy[kk] += rpx * a_phi[kk];
+    }
+    for (var a = 0u; a < d; a++) {
+        var dpx = 0.0;
+        if (fs) {
+            dpx = -cl_vt[a];
+        }
+        let dpy = tab(tip + 2u + a);
+        jox[e_off + a] = c * dpx - sn * dpy;
+        joy[e_off + a] = sn * dpx + c * dpy;
+    }
+    mb_acox += -phid * phid * rpx - 2.0 * phid * rpdy + c * uddt;
+    mb_acoy += -phid * phid * rpy + 2.0 * phid * rpdx + sn * uddt;
+    if (d > 0u) {
+        var slope = 0.0;
+        var sloped = 0.0;
+        for (var a = 0u; a < d; a++) {
+            let r = tab(tip + rec + a);
+            slope += r * coord(rigid, e_off + a);
+            sloped += r * vel(rigid, e_off + a);
+            a_phi[e_off + a] = r;
+        }
+        mb_phi += slope;
+        mb_phid += sloped;
+    }
+    let tip_inertia = tab(base + L_TIP_INERTIA);
+    if (tip_inertia > 0.0) {
+        add_rotary(ndof, i, nq, e_off + d, tip_inertia);
     }
 }
 

@@ -543,40 +543,40 @@ fn gpu_matches_cpu_on_the_grid() {
 
 /// `(metric, abs, rel)`: how far the kernel may be from its f32 twin, which performs the same
 /// operations in the same order; they differ where the device contracts `a * b + c` into an
-/// FMA or reassociates, and undamped flexible links amplify that over thousands of steps
-/// (as much as f32 against f64 does: the joint errors are no closer than the CPU table's).
+/// FMA or reassociates, and undamped flexible links amplify that over thousands of steps.
 /// Set from the differences measured on lavapipe (printed by the test) with a margin of
-/// about 4; tighter than the CPU table for torques, energy, stress and deflections.
+/// about 4: 5x tighter than the CPU table for joint errors, 10x and more for the rest.
 const GPU_TWIN_TOLERANCES: &[(&str, f64, f64)] = &[
-    // measured worst (abs, rel): 1.4e-4, 4.9e-4 (undamped 3-link RRF, open loop)
-    ("err_max", 1e-6, 2e-3),
-    ("err_pct", 1e-4, 2e-3),
-    // 6.8e-3, 5.6e-4
-    ("paper_err", 1e-4, 2.5e-3),
-    // 2.5e-5, 2.0e-4
-    ("tip_err_max", 1e-6, 1e-3),
-    ("tip_err_tf", 1e-6, 1e-3),
-    // 3.2e-6, 4.4e-5
-    ("defl_max", 1e-7, 2e-4),
-    // 1.2e-7, 5.1e-7
+    // Measured worst (abs, rel) with the compiled form for the modal links (the kernel's
+    // products of invariants against the twin's): 7.6e-6, 9.5e-5
+    ("err_max", 1e-6, 4e-4),
+    ("err_pct", 1e-4, 4e-4),
+    // 8.5e-4, 1.3e-4
+    ("paper_err", 1e-4, 5e-4),
+    // 4.0e-6, 1.2e-4
+    ("tip_err_max", 1e-6, 5e-4),
+    ("tip_err_tf", 1e-6, 5e-4),
+    // 8.0e-6, 7.2e-5
+    ("defl_max", 1e-7, 3e-4),
+    // 1.2e-7, 5.5e-7
     ("residual_amp", 5e-7, 2e-6),
     // equal
     ("settle_time", 1e-6, 0.0),
     ("settled", 0.0, 0.0),
-    // 1.5e-5, 2.4e-7
-    ("tau_peak", 6e-5, 1e-6),
-    // 1.0e-6, 1.1e-7
-    ("tau_rms", 4e-6, 5e-7),
-    // 5.7e-4, 8.9e-5: a difference of the positive and negative work, so relatively wider
-    ("work_net", 1e-4, 4e-4),
-    // 4.2e-4, 6.8e-6
-    ("work_pos", 1e-4, 4e-4),
+    // equal (the torques are the rigid chain's, whose compiled terms have no loop)
+    ("tau_peak", 1e-6, 1e-7),
+    // equal
+    ("tau_rms", 1e-7, 1e-7),
+    // 1.5e-4, 2.4e-5: a difference of the positive and negative work, so relatively wider
+    ("work_net", 1e-4, 1e-4),
+    // 1.3e-2, 2.1e-4
+    ("work_pos", 1e-4, 8e-4),
     // 1.2e-7, 5.1e-7
     ("residual_rigid_amp", 5e-7, 2e-6),
-    // 1.1e-5, 5.0e-5
-    ("defl_ratio_max", 1e-7, 2e-4),
-    // 2.2e4, 6.8e-5
-    ("stress_max", 1e3, 3e-4),
+    // 1.6e-5, 7.2e-5
+    ("defl_ratio_max", 1e-7, 3e-4),
+    // 1.5e4, 4.6e-5
+    ("stress_max", 1e3, 2e-4),
 ];
 
 /// The kernel against its f32 twin on the modal structures of the grid (one per actuation
@@ -675,11 +675,18 @@ fn gpu_batching_does_not_change_results() {
 fn gpu_canary_reruns_dispatches_cut_short() {
     let Some(mut ctx) = gpu() else { return };
     let lavapipe = ctx.adapter_summary().name.contains("llvmpipe");
-    let jobs = vec![pack(&short_modal(&[("simulation.t_end", "0.1")]), "FF").expect("pack")];
+    // Full FE with foreshortening: the point form's mass-point loops and the loop Cholesky
+    // of 18 coordinates (a modal arm's compiled kernel unrolls nearly every loop).
+    let fe = paper_with(&[
+        ("simulation.t_end", "0.05"),
+        ("simulation.dt", "1.50882e-4"),
+        ("simulation.sample_dt", "0.01"),
+    ]);
+    let jobs = vec![pack(&fe, "FF").expect("pack")];
     let safe = ctx.run(&jobs).expect("gpu run");
     let before = ctx.canary_reruns();
     assert_eq!(before, 0, "the default dispatch size tripped the canary");
-    // 8000 evaluations in one dispatch: about 150 loop iterations each on lavapipe.
+    // 8000 evaluations in one dispatch (the whole run): over 1000 loop iterations each.
     ctx.options.evals_per_dispatch = Some(8000);
     let long = ctx.run(&jobs).expect("gpu run, long dispatches");
     let reruns = ctx.canary_reruns() - before;

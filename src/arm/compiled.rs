@@ -816,3 +816,15 @@ fn compile_link(l: &LinkModel, prev: Vec<usize>, nonlinear: Nonlinear, fs: bool)
         tip_inertia: l.tip_inertia,
     }
 }
+
+impl CompiledChain {
+    /// Link `i`'s invariants for the GPU tables (`backend/packed.rs`): `[m, int x, int x^2]`
+    /// and `[int N, int x N, int N'N, int S, int x S, T, Q]` (empty where its form has none).
+    pub(crate) fn link_invariants(&self, i: usize) -> ([f64; 3], [&[f64]; 7]) {
+        let l = &self.links[i];
+        (
+            [l.m, l.x1, l.x2],
+            [&l.n1, &l.nx, &l.nn, &l.s1, &l.sx, &l.t3, &l.q4],
+        )
+    }
+}

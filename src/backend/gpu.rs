@@ -65,8 +65,9 @@
 
 use super::packed::{
     wgsl_prelude, wgsl_structure, wgsl_tables, JobHeader, Packed, Structure, TableBinding,
-    CHOLESKY_UNROLL_MAX, H_TABLE_BASE, H_WORDS, I_CANARY, I_LEN, I_STATUS, MAX_SEGMENTS,
-    MODE_PRESCRIBED, OUT_RUNNING, P_LEN, RIGID_SLOT, S_LEN, WORKGROUP_SIZE, WORKGROUP_SIZE_CPU,
+    CHOLESKY_UNROLL_MAX, FORM_COMPILED, H_TABLE_BASE, H_WORDS, I_CANARY, I_LEN, I_STATUS,
+    MAX_SEGMENTS, MODE_PRESCRIBED, OUT_RUNNING, P_LEN, RIGID_SLOT, S_LEN, WORKGROUP_SIZE,
+    WORKGROUP_SIZE_CPU,
 };
 use super::twin::SimState;
 use crate::simulate::ModelRun;
@@ -367,6 +368,17 @@ impl GpuContext {
 
     pub fn adapter_summary(&self) -> AdapterSummary {
         self.summary.clone()
+    }
+
+    /// Simulations per durable chunk of a GPU sweep: enough to fill the device. A hardware
+    /// GPU wants 100 k+ in flight; a software adapter (lavapipe) runs 8 lanes per core and
+    /// is full with a few thousand, which keeps each chunk (the unit of resume) short.
+    pub fn chunk_simulations(&self) -> usize {
+        if self.summary.device_type == device_type_name(wgpu::DeviceType::Cpu) {
+            CHUNK_SIMULATIONS_CPU
+        } else {
+            CHUNK_SIMULATIONS
+        }
     }
 
     /// Run every job; on an error the results of the batches already done are lost: use
@@ -824,6 +836,10 @@ impl GpuContext {
     }
 }
 
+/// [`GpuContext::chunk_simulations`] on a hardware adapter and on a software one.
+pub const CHUNK_SIMULATIONS: usize = 131_072;
+pub const CHUNK_SIMULATIONS_CPU: usize = 4096;
+
 /// Batches submitted ahead of the readback of the oldest.
 pub const MAX_IN_FLIGHT: usize = 2;
 
@@ -862,7 +878,11 @@ fn loop_iterations_per_eval(h: &JobHeader) -> u64 {
     let nq = h.n_joints as usize;
     let mut it = 20u64;
     for slot in (0..nq).chain(RIGID_SLOT..RIGID_SLOT + nq) {
-        it += h.link_points[slot] as u64 + 2;
+        // A compiled link has no mass-point loop: all its loops have constant trip counts.
+        if h.link_form[slot] != FORM_COMPILED {
+            it += h.link_points[slot] as u64;
+        }
+        it += 2;
     }
     for i in 0..nq {
         it += h.link_curv[i] as u64 + 1;
@@ -882,8 +902,13 @@ fn loop_iterations_per_eval_generic(h: &JobHeader) -> u64 {
             let np = h.link_points[slot0 + i] as u64;
             let e_end = h.link_e_off[slot0 + i] as u64 + dim;
             let na = i as u64 + 1 + e_end - nq;
-            let point = 4 * (dim + 1) + 2 * fs * (dim + 1) * (dim + 1) + 2 * (ndof + 1);
             let accumulate = (na + 1) * (na + 2);
+            if h.link_form[slot0 + i] == FORM_COMPILED {
+                let d1 = dim + 1;
+                it += 2 * fs * d1 * d1 * d1 * d1 + 12 * d1 * d1 + 4 * accumulate;
+                continue;
+            }
+            let point = 4 * (dim + 1) + 2 * fs * (dim + 1) * (dim + 1) + 2 * (ndof + 1);
             it += (np + 1) * (point + accumulate) + 2 * accumulate + 2 * (na + dim + 2);
         }
         it + ndof * (ndof + 1)

@@ -34,7 +34,7 @@
 //! the final observation at `t_end`.
 
 use crate::arm::chain::{LinkModel, MassPointView};
-use crate::arm::Chain;
+use crate::arm::{Chain, CompiledChain, Nonlinear};
 use crate::simulate::{parse_model, Actuation, Integrator, Scenario, SimError};
 use std::sync::Arc;
 
@@ -189,6 +189,15 @@ pub const I_LEN: usize = 11;
 /// Slot of link `i` of the rigid reference chain in the per-link header arrays.
 pub const RIGID_SLOT: usize = MAX_JOINTS;
 
+/// A link that enters `M` and the bias point by point (its mass-point records): full FE with
+/// foreshortening, where `compiled.rs` visits the points for the quartic terms too.
+pub const FORM_POINTS: u32 = 0;
+/// A link that enters `M` and the bias from its pre-integrated invariants (`compiled.rs`,
+/// the tensor form with foreshortening): the invariant block at its `link_inv`.
+pub const FORM_COMPILED: u32 = 1;
+/// Reals of a link's invariant block before the vectors: `m`, `int x dm`, `int x^2 dm`, pad.
+pub const INV_HEAD: usize = 4;
+
 /// Counts and offsets of one simulation. All `u32`, so the WGSL struct of the same name has
 /// the same layout (checked by `tests/shaders.rs`).
 #[repr(C)]
@@ -217,6 +226,10 @@ pub struct JobHeader {
     pub link_e_off: [u32; 2 * MAX_JOINTS],
     pub link_points: [u32; 2 * MAX_JOINTS],
     pub link_curv: [u32; 2 * MAX_JOINTS],
+    /// how the link enters `M` and the bias: [`FORM_POINTS`], [`FORM_COMPILED`]
+    pub link_form: [u32; 2 * MAX_JOINTS],
+    /// offset of the link's invariant block (compiled form) in the arm's tables
+    pub link_inv: [u32; 2 * MAX_JOINTS],
     pub seg_steps: [u32; MAX_SEGMENTS],
     pub seg_piece: [u32; MAX_SEGMENTS],
 }
@@ -249,6 +262,8 @@ impl JobHeader {
             link_e_off: self.link_e_off,
             link_points: self.link_points,
             link_curv: self.link_curv,
+            link_form: self.link_form,
+            link_inv: self.link_inv,
         }
     }
 }
@@ -267,6 +282,8 @@ pub struct Structure {
     pub link_e_off: [u32; 2 * MAX_JOINTS],
     pub link_points: [u32; 2 * MAX_JOINTS],
     pub link_curv: [u32; 2 * MAX_JOINTS],
+    pub link_form: [u32; 2 * MAX_JOINTS],
+    pub link_inv: [u32; 2 * MAX_JOINTS],
 }
 
 impl Structure {
@@ -381,6 +398,14 @@ pub fn wgsl_structure(s: &Structure, shared_tables: bool) -> String {
     c("K_DOF2_SZ", (ndof * ndof).max(1));
     c("K_STATE_SZ", len.max(1));
     c("K_SHARED_TABLES", shared_tables as usize);
+    // The compiled links' scratch (`cl_*` arrays), sized for the largest of them.
+    let compiled = (0..2 * MAX_JOINTS)
+        .filter(|&k| (k % RIGID_SLOT) < nq && s.link_form[k] == FORM_COMPILED)
+        .map(|k| s.link_dim[k] as usize);
+    let d_max = compiled.max().unwrap_or(0).max(1);
+    c("K_DIM_SZ", d_max);
+    c("K_DIM2_SZ", d_max * d_max);
+    c("K_DIM3_SZ", d_max * d_max * d_max);
     let link = |slot: usize| {
         (
             s.link_base[slot],
@@ -402,6 +427,13 @@ pub fn wgsl_structure(s: &Structure, shared_tables: bool) -> String {
             let slot = if rigid { RIGID_SLOT + i } else { i };
             let (b, d, e, p) = link(slot);
             let n = if rigid { "K_NQ" } else { "K_NDOF" };
+            if s.link_form[slot] == FORM_COMPILED {
+                let inv = s.link_inv[slot];
+                calls.push(format!(
+                    "cl_link({rigid}, {n}, {i}u, {b}u, {inv}u, {d}u, {e}u, {p}u)"
+                ));
+                continue;
+            }
             calls.push(format!(
                 "mb_link_begin({rigid}, {n}, {i}u, {b}u, {d}u, {e}u)"
             ));
@@ -568,7 +600,7 @@ impl From<SimError> for Unsupported {
 #[derive(Debug, Clone)]
 struct Setup {
     tables: Arc<Vec<f64>>,
-    link_layout: [[u32; 2 * MAX_JOINTS]; 5],
+    link_layout: [[u32; 2 * MAX_JOINTS]; 7],
     ndof: usize,
     lengths: Vec<f64>,
     kf: Vec<f64>,
@@ -691,9 +723,12 @@ fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsuppor
     let x_rest = crate::simulate::static_state(&chain, scenario.trajectory.q_end())?;
     let rest = chain.tip_and_deflections(&x_rest, &mut vec![0.0; chain.n_joints]);
     let mut tables = Vec::new();
-    let mut layout = [[0u32; 2 * MAX_JOINTS]; 5];
+    let mut layout = [[0u32; 2 * MAX_JOINTS]; 7];
     for (slot0, c) in [(0, &chain), (RIGID_SLOT, &rigid)] {
-        for (i, link) in c.links.iter().enumerate() {
+        // The CPU's choice per link: the invariants, except where its quartic terms visit
+        // the points (full FE with foreshortening), where the kernel keeps the point form.
+        let compiled = CompiledChain::new(c);
+        for (i, (link, form)) in c.links.iter().zip(compiled.forms()).enumerate() {
             let slot = slot0 + i;
             layout[0][slot] = tables.len() as u32;
             layout[1][slot] = link.dim as u32;
@@ -701,6 +736,13 @@ fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsuppor
             layout[3][slot] = link.mass_points().count() as u32;
             layout[4][slot] = link.curvature_rows().len() as u32;
             push_link(&mut tables, link, chain.foreshortening);
+            if form == Nonlinear::Points {
+                layout[5][slot] = FORM_POINTS;
+            } else {
+                layout[5][slot] = FORM_COMPILED;
+                layout[6][slot] = tables.len() as u32;
+                push_invariants(&mut tables, &compiled, i, form == Nonlinear::Tensor);
+            }
         }
     }
     Ok(Setup {
@@ -750,6 +792,29 @@ fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool) {
     }
     for row in link.curvature_rows() {
         t.extend_from_slice(row);
+    }
+}
+
+/// Append link `i`'s invariant block: `[m, int x, int x^2, 0]`, then `int N`, `int x N` (d
+/// each), `int N'N`, `int S`, `int x S` (d x d, row-major; `S` zero without foreshortening)
+/// and, for the tensor form, `T` (d^3) and `Q` (d^4) (`compiled.rs`).
+fn push_invariants(t: &mut Vec<f64>, c: &CompiledChain, i: usize, tensor: bool) {
+    let ([m, x1, x2], [n1, nx, nn, s1, sx, t3, q4]) = c.link_invariants(i);
+    let d = n1.len();
+    t.extend_from_slice(&[m, x1, x2, 0.0]);
+    for v in [n1, nx] {
+        t.extend_from_slice(v);
+    }
+    for v in [nn, s1, sx] {
+        if v.is_empty() {
+            t.extend(std::iter::repeat_n(0.0, d * d));
+        } else {
+            t.extend_from_slice(v);
+        }
+    }
+    if tensor {
+        t.extend_from_slice(t3);
+        t.extend_from_slice(q4);
     }
 }
 
@@ -832,6 +897,8 @@ fn pack_with_setup(
         link_e_off: setup.link_layout[2],
         link_points: setup.link_layout[3],
         link_curv: setup.link_layout[4],
+        link_form: setup.link_layout[5],
+        link_inv: setup.link_layout[6],
         seg_steps: [0; MAX_SEGMENTS],
         seg_piece: [0; MAX_SEGMENTS],
     };
@@ -1066,6 +1133,7 @@ pub fn wgsl_prelude() -> String {
         ("L_DAMPING_BETA", L_DAMPING_BETA as u32),
         ("L_STRESS_SCALE", L_STRESS_SCALE as u32),
         ("L_HEAD", L_HEAD as u32),
+        ("INV_HEAD", INV_HEAD as u32),
     ];
     let mut s =
         String::from("// Generated by src/backend/packed.rs (wgsl_prelude): do not edit.\n");

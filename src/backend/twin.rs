@@ -177,7 +177,29 @@ struct Scratch<F> {
     k: [F; MAX_STATE],
     acc: [F; MAX_STATE],
     ytmp: [F; MAX_STATE],
-    // carried from one link to the next by mb_link and td_link (the kernel's privates)
+    // a compiled link's scratch (cl_link, cl_tensor), as in the kernel
+    gx: [F; MAX_DOF],
+    gy: [F; MAX_DOF],
+    cl_se: [F; MAX_DOF],
+    cl_sed: [F; MAX_DOF],
+    cl_sxe: [F; MAX_DOF],
+    cl_sxed: [F; MAX_DOF],
+    cl_nne: [F; MAX_DOF],
+    cl_nned: [F; MAX_DOF],
+    cl_vt: [F; MAX_DOF],
+    cl_uv: [F; MAX_DOF],
+    cl_wv: [F; MAX_DOF],
+    cl_un: [F; MAX_DOF],
+    cl_vjedved: [F; MAX_DOF],
+    cl_wdv: [F; MAX_DOF],
+    cl_njved: [F; MAX_DOF],
+    cl_vv: Vec<F>,
+    cl_qee: Vec<F>,
+    cl_qe: Vec<F>,
+    cl_u2: F,
+    cl_uved: F,
+    cl_wedved: F,
+    // carried from one link to the next by mb_link, cl_link and td_link (the kernel's privates)
     mb_acox: F,
     mb_acoy: F,
     mb_phi: F,
@@ -219,6 +241,27 @@ impl<F: Real> Scratch<F> {
             k: [z; MAX_STATE],
             acc: [z; MAX_STATE],
             ytmp: [z; MAX_STATE],
+            gx: [z; MAX_DOF],
+            gy: [z; MAX_DOF],
+            cl_se: [z; MAX_DOF],
+            cl_sed: [z; MAX_DOF],
+            cl_sxe: [z; MAX_DOF],
+            cl_sxed: [z; MAX_DOF],
+            cl_nne: [z; MAX_DOF],
+            cl_nned: [z; MAX_DOF],
+            cl_vt: [z; MAX_DOF],
+            cl_uv: [z; MAX_DOF],
+            cl_wv: [z; MAX_DOF],
+            cl_un: [z; MAX_DOF],
+            cl_vjedved: [z; MAX_DOF],
+            cl_wdv: [z; MAX_DOF],
+            cl_njved: [z; MAX_DOF],
+            cl_vv: vec![z; MAX_DOF * MAX_DOF],
+            cl_qee: vec![z; MAX_DOF * MAX_DOF],
+            cl_qe: vec![z; MAX_DOF * MAX_DOF * MAX_DOF],
+            cl_u2: z,
+            cl_uved: z,
+            cl_wedved: z,
             mb_acox: z,
             mb_acoy: z,
             mb_phi: z,
@@ -609,6 +652,316 @@ fn mb_link_end<F: Real>(
     }
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn cl_tensor must change together
+/// The cubic and quartic terms of a link with foreshortening, contracting `T` (at `t3`) and
+/// `Q` (at `q4`) with its coordinates (`compiled.rs` fn `tensor_terms`). Model chain only.
+fn cl_tensor<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    t3: usize,
+    q4: usize,
+    dim: usize,
+    e_off: usize,
+) {
+    let z = F::of(0.0);
+    let d = dim;
+    let (x, xd) = (s.x, s.xd);
+    // qe[a,b,c] = sum_k Q_abck e_k
+    for abc in 0..d * d * d {
+        let mut r = z;
+        for k in 0..d {
+            r += job.tab(q4 + abc * d + k) * x[e_off + k];
+        }
+        s.cl_qe[abc] = r;
+    }
+    // qee[a,b] = sum_c qe[a,b,c] e_c
+    for ab in 0..d * d {
+        let mut r = z;
+        for c in 0..d {
+            r += s.cl_qe[ab * d + c] * x[e_off + c];
+        }
+        s.cl_qee[ab] = r;
+    }
+    s.cl_u2 = z;
+    s.cl_uved = z;
+    for a in 0..d {
+        let (mut r, mut rd) = (z, z);
+        for b in 0..d {
+            r += s.cl_qee[a * d + b] * x[e_off + b];
+            rd += s.cl_qee[a * d + b] * xd[e_off + b];
+        }
+        s.cl_uv[a] = F::of(-0.5) * r;
+        s.cl_u2 += F::of(0.25) * x[e_off + a] * r;
+        s.cl_uved -= F::of(0.5) * x[e_off + a] * rd;
+    }
+    // vv_ij = sum_b qe[i,b,j] e_b
+    for i in 0..d {
+        for j in 0..d {
+            let mut r = z;
+            for b in 0..d {
+                r += s.cl_qe[(i * d + b) * d + j] * x[e_off + b];
+            }
+            s.cl_vv[i * d + j] = r;
+        }
+    }
+    // vjedved_j = sum_cd qe[c,d,j] ed_c ed_d
+    for j in 0..d {
+        let mut r = z;
+        for c in 0..d {
+            let mut rc = z;
+            for dd in 0..d {
+                rc += s.cl_qe[(c * d + dd) * d + j] * xd[e_off + dd];
+            }
+            r += xd[e_off + c] * rc;
+        }
+        s.cl_vjedved[j] = r;
+    }
+    // wv_j = T(e, j, e), wdv_j = T(ed, j, e), wedved = T(e, ed, ed)
+    s.cl_wedved = z;
+    for j in 0..d {
+        s.cl_wv[j] = z;
+        s.cl_wdv[j] = z;
+    }
+    for a in 0..d {
+        for b in 0..d {
+            let (mut te, mut ted) = (z, z);
+            for c in 0..d {
+                let tv = job.tab(t3 + (a * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            s.cl_wv[b] += x[e_off + a] * te;
+            s.cl_wdv[b] += xd[e_off + a] * te;
+            s.cl_wedved += x[e_off + a] * xd[e_off + b] * ted;
+        }
+    }
+    // un_j = -1/2 T(j, e, e), njved_j = T(j, e, ed)
+    for j in 0..d {
+        let (mut un, mut nj) = (z, z);
+        for b in 0..d {
+            let (mut te, mut ted) = (z, z);
+            for c in 0..d {
+                let tv = job.tab(t3 + (j * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            un += x[e_off + b] * te;
+            nj += x[e_off + b] * ted;
+        }
+        s.cl_un[j] = F::of(-0.5) * un;
+        s.cl_njved[j] = nj;
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn cl_link must change together
+/// Link `i` into `M` and the bias from its pre-integrated invariants at table offset
+/// `inv_off` (`compiled.rs` fn `link_stage`; the tensor form with foreshortening), and the
+/// frame of the next link: in place of [`mb_link_begin`] .. [`mb_link_end`].
+#[allow(clippy::too_many_arguments)]
+fn cl_link<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    ndof: usize,
+    i: usize,
+    base_off: usize,
+    inv_off: usize,
+    dim: usize,
+    e_off: usize,
+    n_points: usize,
+) {
+    let z = F::of(0.0);
+    let (half, two) = (F::of(0.5), F::of(2.0));
+    let nq = job.h.n_joints as usize;
+    let d = dim;
+    let base = job.h.table_base as usize + base_off;
+    let inv = job.h.table_base as usize + inv_off;
+    let fs = job.h.foreshortening != 0 && dim > 0;
+    let rec = link_record(job, dim);
+    let tip = base + L_HEAD + n_points * rec;
+    let n1 = inv + INV_HEAD;
+    let nx = n1 + d;
+    let nn = nx + d;
+    let s1 = nn + d * d;
+    let sx = s1 + d * d;
+    let t3 = sx + d * d;
+    let q4 = t3 + d * d * d;
+    let lm = job.tab(inv);
+    let n_prev = i + 1 + e_off - nq;
+    s.mb_phi += coord(s, which, i);
+    s.mb_phid += vel(s, which, i);
+    let phid = s.mb_phid;
+    s.a_phi[i] = F::of(1.0);
+    let (sn, c) = s.mb_phi.sin_cos();
+    // Origin Jacobian and acceleration in the link frame.
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        s.gx[k] = c * s.jox[k] + sn * s.joy[k];
+        s.gy[k] = -sn * s.jox[k] + c * s.joy[k];
+    }
+    let g = job.par(P_G);
+    let a0x = c * s.mb_acox + sn * (s.mb_acoy + g);
+    let a0y = -sn * s.mb_acox + c * (s.mb_acoy + g);
+    // Quadratic terms from the invariants.
+    let (mut w1, mut wd1) = (z, z);
+    for a in 0..d {
+        w1 += job.tab(n1 + a) * coord(s, which, e_off + a);
+        wd1 += job.tab(n1 + a) * vel(s, which, e_off + a);
+    }
+    for a in 0..d {
+        let (mut r, mut rd) = (z, z);
+        for b in 0..d {
+            r += job.tab(nn + a * d + b) * coord(s, which, e_off + b);
+            rd += job.tab(nn + a * d + b) * vel(s, which, e_off + b);
+        }
+        s.cl_nne[a] = r;
+        s.cl_nned[a] = rd;
+    }
+    for a in 0..d {
+        let (mut se, mut sed, mut sxe, mut sxed) = (z, z, z, z);
+        if fs {
+            for b in 0..d {
+                se += job.tab(s1 + a * d + b) * coord(s, which, e_off + b);
+                sed += job.tab(s1 + a * d + b) * vel(s, which, e_off + b);
+                sxe += job.tab(sx + a * d + b) * coord(s, which, e_off + b);
+                sxed += job.tab(sx + a * d + b) * vel(s, which, e_off + b);
+            }
+        }
+        s.cl_se[a] = se;
+        s.cl_sed[a] = sed;
+        s.cl_sxe[a] = sxe;
+        s.cl_sxed[a] = sxed;
+    }
+    if fs {
+        cl_tensor(job, s, t3, q4, d, e_off);
+    } else {
+        for a in 0..d {
+            s.cl_uv[a] = z;
+            s.cl_wv[a] = z;
+            s.cl_un[a] = z;
+            s.cl_vjedved[a] = z;
+            s.cl_wdv[a] = z;
+            s.cl_njved[a] = z;
+            for b in 0..d {
+                s.cl_vv[a * d + b] = z;
+            }
+        }
+        s.cl_u2 = z;
+        s.cl_uved = z;
+        s.cl_wedved = z;
+    }
+    let (mut e_se, mut e_sxe, mut e_nne, mut e_sed) = (z, z, z, z);
+    let (mut ed_sed, mut e_sxed, mut e_nned) = (z, z, z);
+    for a in 0..d {
+        let e = coord(s, which, e_off + a);
+        let ed = vel(s, which, e_off + a);
+        e_se += e * s.cl_se[a];
+        e_sxe += e * s.cl_sxe[a];
+        e_nne += e * s.cl_nne[a];
+        e_sed += e * s.cl_sed[a];
+        ed_sed += ed * s.cl_sed[a];
+        e_sxed += e * s.cl_sxed[a];
+        e_nned += e * s.cl_nned[a];
+    }
+    let ubar = -half * e_se;
+    let (pbx, pby) = (job.tab(inv + 1) + ubar, w1);
+    let ipp = job.tab(inv + 2) - e_sxe + s.cl_u2 + e_nne + job.tab(base + L_HUB_INERTIA);
+    let (pdbx, pdby) = (-e_sed, wd1);
+    let pddbx = -ed_sed;
+    let p_pd = -e_sxed - s.cl_uved + e_nned;
+    let ep_pdd = s.cl_wedved;
+    // F = int a_c dm in the link frame, H = int (E p).a_c dm.
+    let fx = lm * a0x - phid * phid * pbx - two * phid * pdby + pddbx;
+    let fy = lm * a0y - phid * phid * pby + two * phid * pdbx;
+    let (epx, epy) = (-pby, pbx);
+    let h = epx * a0x + epy * a0y + two * phid * p_pd + ep_pdd;
+    // Rows and columns that move the frame.
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        let (gxk, gyk, ak) = (s.gx[k], s.gy[k], s.a_phi[k]);
+        s.bias[k] += gxk * fx + gyk * fy + ak * h;
+        let gpk = gxk * epx + gyk * epy;
+        for ib in 0..n_prev {
+            if ib >= ia {
+                let q = active_column(ib, i, nq);
+                let (gxq, gyq, aq) = (s.gx[q], s.gy[q], s.a_phi[q]);
+                let gpq = gxq * epx + gyq * epy;
+                s.m[k + q * ndof] +=
+                    lm * (gxk * gxq + gyk * gyq) + aq * gpk + ak * gpq + ak * aq * ipp;
+            }
+        }
+        for j in 0..d {
+            // int P_j dm = (-(S1 e)_j, N1_j); int (E p).P_j = wv + nx + un
+            let epp = s.cl_wv[j] + job.tab(nx + j) + s.cl_un[j];
+            s.m[k + (e_off + j) * ndof] += -gxk * s.cl_se[j] + gyk * job.tab(n1 + j) + ak * epp;
+        }
+    }
+    // The link's own elastic rows.
+    for a in 0..d {
+        let row = e_off + a;
+        let pp = -s.cl_sxe[a] - s.cl_uv[a] + s.cl_nne[a];
+        let pepd = s.cl_wdv[a] - s.cl_njved[a];
+        let ppdd = s.cl_vjedved[a];
+        s.bias[row] +=
+            -s.cl_se[a] * a0x + job.tab(n1 + a) * a0y - phid * phid * pp + two * phid * pepd + ppdd;
+        for b in 0..d {
+            if b >= a {
+                s.m[row + (e_off + b) * ndof] += job.tab(nn + a * d + b) + s.cl_vv[a * d + b];
+            }
+        }
+    }
+    // The tip: origin of the next link.
+    let (mut ut, mut wt, mut wdt, mut udt, mut uddt) = (z, z, z, z, z);
+    for a in 0..d {
+        wt += job.tab(tip + 2 + a) * coord(s, which, e_off + a);
+        wdt += job.tab(tip + 2 + a) * vel(s, which, e_off + a);
+    }
+    if fs {
+        for a in 0..d {
+            let (mut r, mut rd) = (z, z);
+            for b in 0..d {
+                r += job.tab(tip + 2 + d + a * d + b) * coord(s, which, e_off + b);
+                rd += job.tab(tip + 2 + d + a * d + b) * vel(s, which, e_off + b);
+            }
+            s.cl_vt[a] = r;
+            ut -= half * coord(s, which, e_off + a) * r;
+            udt -= r * vel(s, which, e_off + a);
+            uddt -= vel(s, which, e_off + a) * rd;
+        }
+    }
+    let (px, py) = (job.tab(base + L_LENGTH) + ut, wt);
+    let (rpx, rpy) = (c * px - sn * py, sn * px + c * py);
+    let (rpdx, rpdy) = (c * udt - sn * wdt, sn * udt + c * wdt);
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        s.jox[k] -= rpy * s.a_phi[k];
+        s.joy[k] += rpx * s.a_phi[k];
+    }
+    for a in 0..d {
+        let dpx = if fs { -s.cl_vt[a] } else { z };
+        let dpy = job.tab(tip + 2 + a);
+        s.jox[e_off + a] = c * dpx - sn * dpy;
+        s.joy[e_off + a] = sn * dpx + c * dpy;
+    }
+    s.mb_acox += -phid * phid * rpx - two * phid * rpdy + c * uddt;
+    s.mb_acoy += -phid * phid * rpy + two * phid * rpdx + sn * uddt;
+    if d > 0 {
+        let (mut slope, mut sloped) = (z, z);
+        for a in 0..d {
+            let r = job.tab(tip + rec + a);
+            slope += r * coord(s, which, e_off + a);
+            sloped += r * vel(s, which, e_off + a);
+            s.a_phi[e_off + a] = r;
+        }
+        s.mb_phi += slope;
+        s.mb_phid += sloped;
+    }
+    let tip_inertia = job.tab(base + L_TIP_INERTIA);
+    if tip_inertia > z {
+        add_rotary(s, ndof, i, nq, e_off + d, tip_inertia);
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn mass_and_bias must change together
 /// `M(x)` (column-major, `ndof` stride, both triangles) and the bias
 /// `sum dm J^T (Jdot xd + [0, g])` of the model chain at `(x, xd)` or of the rigid chain at
@@ -639,6 +992,11 @@ fn mass_and_bias<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) {
     // The kernel's generated links_mb_model / links_mb_rigid: these calls per link.
     for i in 0..nq {
         let (b, d, e, p) = link_args(h, slot0 + i);
+        if h.link_form[slot0 + i] == FORM_COMPILED {
+            let inv = h.link_inv[slot0 + i] as usize;
+            cl_link(job, s, which, ndof, i, b, inv, d, e, p);
+            continue;
+        }
         mb_link_begin(job, s, which, ndof, i, b, d, e);
         mb_points(job, s, which, ndof, i, b, d, e, p);
         mb_link_end(job, s, which, ndof, i, b, d, e, p);
