@@ -6,7 +6,8 @@
 // per-link call sequences (links_*, with literal arguments) and the Cholesky solve (unrolled
 // for small systems), fn wgsl_tables the table binding. So every loop bound and every index into a private array is a
 // compile-time constant once the calls are inlined, and the compiler unrolls the loops and
-// keeps the arrays in registers; only the mass-point loops and the time loop stay loops.
+// keeps the arrays in registers; only the time loop and the mass-point loops of point-form
+// links (full FE with foreshortening) stay loops: a compiled link (cl_link) has none.
 //
 // Buffers are struct-of-arrays, `[field][job]`: consecutive invocations read consecutive
 // words. The persisted state is read into registers (`y`, ..., `sr`, `si`) once per dispatch
@@ -98,6 +99,22 @@ var<private> cl_qe: array<f32, K_DIM3_SZ>;
 var<private> cl_u2: f32;
 var<private> cl_uved: f32;
 var<private> cl_wedved: f32;
+// Per-job reals of the stage loop, read from `params` once per dispatch (load_params).
+var<private> pj_g: f32;
+var<private> pj_traj_t_f: f32;
+var<private> pj_settle_band: f32;
+var<private> pj_rest_tip: array<f32, 2>;
+var<private> pj_q0: array<f32, K_NQ>;
+var<private> pj_q1: array<f32, K_NQ>;
+var<private> pj_accel: array<f32, K_NQ>;
+var<private> pj_vm: array<f32, K_NQ>;
+var<private> pj_t_acc: array<f32, K_NQ>;
+var<private> pj_tf_j: array<f32, K_NQ>;
+var<private> pj_kf: array<f32, K_NQ>;
+var<private> pj_friction: array<f32, K_NQ>;
+var<private> pj_kp: array<f32, K_NQ>;
+var<private> pj_kd: array<f32, K_NQ>;
+var<private> pj_length: array<f32, K_NQ>;
 // Carried from one link to the next by mb_link, cl_link and td_link.
 var<private> mb_acox: f32;
 var<private> mb_acoy: f32;
@@ -147,10 +164,10 @@ fn sin_cos(v: f32) -> vec2<f32> {
 fn traj_eval(t: f32, piece: u32) {
     for (var j = 0u; j < K_NQ; j++) {
         let code = (piece >> (PIECE_BITS * j)) & 7u;
-        let q0 = par(P_Q_START + j);
-        let q1 = par(P_Q_END + j);
-        let a = par(P_ACCEL + j);
-        let vm = par(P_VM + j);
+        let q0 = pj_q0[j];
+        let q1 = pj_q1[j];
+        let a = pj_accel[j];
+        let vm = pj_vm[j];
         var q = q0;
         var qd = 0.0;
         var qdd = 0.0;
@@ -159,17 +176,17 @@ fn traj_eval(t: f32, piece: u32) {
             qd = a * t;
             qdd = a;
         } else if (code == PIECE_CRUISE) {
-            q = q0 + vm * (t - 0.5 * par(P_T_ACC + j));
+            q = q0 + vm * (t - 0.5 * pj_t_acc[j]);
             qd = vm;
         } else if (code == PIECE_DECEL) {
-            let remaining = par(P_TF_J + j) - t;
+            let remaining = pj_tf_j[j] - t;
             q = q1 - 0.5 * a * remaining * remaining;
             qd = a * remaining;
             qdd = -a;
         } else if (code == PIECE_HOLD) {
             q = q1;
         } else if (code == PIECE_POLY) {
-            let tf = par(P_TRAJ_T_F);
+            let tf = pj_traj_t_f;
             let u = clamp(t / tf, 0.0, 1.0);
             let shape = u * u * u * (10.0 + u * (-15.0 + 6.0 * u));
             let shape_d = u * u * (30.0 + u * (-60.0 + 30.0 * u)) / tf;
@@ -331,7 +348,7 @@ fn mb_point(rigid: bool, ndof: u32, i: u32, pt_off: u32, dim: u32, e_off: u32) {
     let pt = tb + pt_off;
     let fs = K_FS != 0u && dim > 0u;
     let av = point_kinematics(rigid, ndof, pt, dim, e_off, fs, mb_c, mb_sn, mb_phid, mb_acox, mb_acoy);
-    accumulate(ndof, i, K_NQ, e_off + dim, tab(pt + 1u), av.x, av.y + par(P_G));
+    accumulate(ndof, i, K_NQ, e_off + dim, tab(pt + 1u), av.x, av.y + pj_g);
 }
 
 // GPU twin: src/backend/twin.rs fn link_record must change together
@@ -356,7 +373,7 @@ fn mb_points(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u32
 fn mb_link_end(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u32, n_points: u32) {
     let nq = K_NQ;
     let base = tb + base_off;
-    let g = par(P_G);
+    let g = pj_g;
     let e_end = e_off + dim;
     let fs = K_FS != 0u && dim > 0u;
     let rec = link_record(dim);
@@ -523,7 +540,7 @@ fn cl_link(rigid: bool, ndof: u32, i: u32, base_off: u32, inv_off: u32, dim: u32
         gx[kk] = c * jox[kk] + sn * joy[kk];
         gy[kk] = -sn * jox[kk] + c * joy[kk];
     }
-    let g = par(P_G);
+    let g = pj_g;
     let a0x = c * mb_acox + sn * (mb_acoy + g);
     let a0y = -sn * mb_acox + c * (mb_acoy + g);
     // Quadratic terms from the invariants.
@@ -775,7 +792,7 @@ fn applied_forces(zero_tau: bool) {
         if (zero_tau) {
             tq = 0.0;
         }
-        forces[j] = tq - par(P_KF + j) * x[j] - par(P_FRICTION + j) * xd[j];
+        forces[j] = tq - pj_kf[j] * x[j] - pj_friction[j] * xd[j];
     }
     links_forces();
 }
@@ -785,7 +802,7 @@ fn inverse_dynamics() {
     mass_and_bias(true);
     let n = K_NQ;
     for (var a = 0u; a < n; a++) {
-        var t = bias[a] + par(P_KF + a) * q_ref[a] + par(P_FRICTION + a) * qd_ref[a];
+        var t = bias[a] + pj_kf[a] * q_ref[a] + pj_friction[a] * qd_ref[a];
         for (var b = 0u; b < n; b++) {
             t += m[a + b * n] * qdd_ref[b];
         }
@@ -861,7 +878,7 @@ fn evaluate(t: f32, piece: u32) -> i32 {
         }
         if (K_MODE == MODE_PD) {
             for (var j = 0u; j < nq; j++) {
-                tau[j] += par(P_KP + j) * (q_ref[j] - x[j]) + par(P_KD + j) * (qd_ref[j] - xd[j]);
+                tau[j] += pj_kp[j] * (q_ref[j] - x[j]) + pj_kd[j] * (qd_ref[j] - xd[j]);
             }
         }
     }
@@ -1031,7 +1048,7 @@ fn observe(t: f32, h_step: f32, in_move: bool, at_tf: bool) -> bool {
             fail(OUT_RUNAWAY_JOINT, t, j, err);
             return false;
         }
-        if (abs(defl[j]) > par(P_LENGTH + j)) {
+        if (abs(defl[j]) > pj_length[j]) {
             fail(OUT_RUNAWAY_DEFL, t, j, defl[j]);
             return false;
         }
@@ -1052,12 +1069,12 @@ fn observe(t: f32, h_step: f32, in_move: bool, at_tf: bool) -> bool {
         sr[S_TIP_ERR_TF] = tip_err;
         si[I_HAS_TF] = 1u;
     } else if (!in_move) {
-        let rx = tip.x - par(P_REST_TIP);
-        let ry = tip.y - par(P_REST_TIP + 1u);
+        let rx = tip.x - pj_rest_tip[0];
+        let ry = tip.y - pj_rest_tip[1];
         let rest_err = sqrt(rx * rx + ry * ry);
         sr[S_RESIDUAL] = max(sr[S_RESIDUAL], rest_err);
         sr[S_RESIDUAL_RIGID] = max(sr[S_RESIDUAL_RIGID], tip_err);
-        if (rest_err > par(P_SETTLE_BAND)) {
+        if (rest_err > pj_settle_band) {
             sr[S_LAST_OUT] = t;
             si[I_HAS_LAST_OUT] = 1u;
         }
@@ -1113,6 +1130,29 @@ fn y_non_finite() -> i32 {
     return -1;
 }
 
+// GPU twin: src/backend/twin.rs fn load_params must change together
+// The per-job reals the stage loop reads, into registers.
+fn load_params() {
+    pj_g = par(P_G);
+    pj_traj_t_f = par(P_TRAJ_T_F);
+    pj_settle_band = par(P_SETTLE_BAND);
+    pj_rest_tip[0] = par(P_REST_TIP);
+    pj_rest_tip[1] = par(P_REST_TIP + 1u);
+    for (var j = 0u; j < K_NQ; j++) {
+        pj_q0[j] = par(P_Q_START + j);
+        pj_q1[j] = par(P_Q_END + j);
+        pj_accel[j] = par(P_ACCEL + j);
+        pj_vm[j] = par(P_VM + j);
+        pj_t_acc[j] = par(P_T_ACC + j);
+        pj_tf_j[j] = par(P_TF_J + j);
+        pj_kf[j] = par(P_KF + j);
+        pj_friction[j] = par(P_FRICTION + j);
+        pj_kp[j] = par(P_KP + j);
+        pj_kd[j] = par(P_KD + j);
+        pj_length[j] = par(P_LENGTH + j);
+    }
+}
+
 // GPU twin: src/backend/twin.rs fn load_state must change together
 // The persisted state into registers: the RK4 vectors, the metric accumulators, the counters.
 fn load_state() {
@@ -1164,6 +1204,7 @@ fn store_state() {
 
 // GPU twin: src/backend/twin.rs fn run_chunk must change together
 fn run_chunk(budget: u32) {
+    load_params();
     load_state();
     let n_segments = hdr(H_N_SEGMENTS);
     var done = 0u;

@@ -13,7 +13,9 @@
 //! * `tables` (reals, shared by every simulation of the same arm and model): per link a head of
 //!   [`L_HEAD`] scalars (`L_*`), then `n_points` mass-point records `[x, dm, w_row(dim),
 //!   S(dim*dim) if foreshortening]`, the tip record in the same format, the tip-slope row (dim),
-//!   the stiffness matrix (dim*dim, row-major) and the curvature rows (n_curv * dim).
+//!   the stiffness matrix (dim*dim, row-major) and the curvature rows (n_curv * dim); then,
+//!   for a link whose form is [`FORM_COMPILED`] (the CPU's `compiled.rs` choice: every link
+//!   but full FE with foreshortening), its invariant block at `link_inv` (fn `push_invariants`).
 //!
 //! The WGSL side reads the same offsets: [`wgsl_prelude`] writes them as WGSL `const`s that
 //! are prepended to `shaders/arm_rk4.wgsl`, so there is one source of truth. The kernel is

@@ -177,6 +177,22 @@ struct Scratch<F> {
     k: [F; MAX_STATE],
     acc: [F; MAX_STATE],
     ytmp: [F; MAX_STATE],
+    // per-job reals of the stage loop, read once per dispatch (load_params)
+    pj_g: F,
+    pj_traj_t_f: F,
+    pj_settle_band: F,
+    pj_rest_tip: [F; 2],
+    pj_q0: [F; MAX_JOINTS],
+    pj_q1: [F; MAX_JOINTS],
+    pj_accel: [F; MAX_JOINTS],
+    pj_vm: [F; MAX_JOINTS],
+    pj_t_acc: [F; MAX_JOINTS],
+    pj_tf_j: [F; MAX_JOINTS],
+    pj_kf: [F; MAX_JOINTS],
+    pj_friction: [F; MAX_JOINTS],
+    pj_kp: [F; MAX_JOINTS],
+    pj_kd: [F; MAX_JOINTS],
+    pj_length: [F; MAX_JOINTS],
     // a compiled link's scratch (cl_link, cl_tensor), as in the kernel
     gx: [F; MAX_DOF],
     gy: [F; MAX_DOF],
@@ -241,6 +257,21 @@ impl<F: Real> Scratch<F> {
             k: [z; MAX_STATE],
             acc: [z; MAX_STATE],
             ytmp: [z; MAX_STATE],
+            pj_g: z,
+            pj_traj_t_f: z,
+            pj_settle_band: z,
+            pj_rest_tip: [z; 2],
+            pj_q0: [z; MAX_JOINTS],
+            pj_q1: [z; MAX_JOINTS],
+            pj_accel: [z; MAX_JOINTS],
+            pj_vm: [z; MAX_JOINTS],
+            pj_t_acc: [z; MAX_JOINTS],
+            pj_tf_j: [z; MAX_JOINTS],
+            pj_kf: [z; MAX_JOINTS],
+            pj_friction: [z; MAX_JOINTS],
+            pj_kp: [z; MAX_JOINTS],
+            pj_kd: [z; MAX_JOINTS],
+            pj_length: [z; MAX_JOINTS],
             gx: [z; MAX_DOF],
             gy: [z; MAX_DOF],
             cl_se: [z; MAX_DOF],
@@ -299,21 +330,21 @@ fn traj_eval<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) {
     let half = F::of(0.5);
     for j in 0..nq {
         let code = (piece >> (PIECE_BITS * j as u32)) & 7;
-        let q0 = job.par(P_Q_START + j);
-        let q1 = job.par(P_Q_END + j);
-        let a = job.par(P_ACCEL + j);
-        let vm = job.par(P_VM + j);
+        let q0 = s.pj_q0[j];
+        let q1 = s.pj_q1[j];
+        let a = s.pj_accel[j];
+        let vm = s.pj_vm[j];
         let (q, qd, qdd) = if code == PIECE_ACCEL {
             (q0 + half * a * t * t, a * t, a)
         } else if code == PIECE_CRUISE {
-            (q0 + vm * (t - half * job.par(P_T_ACC + j)), vm, F::of(0.0))
+            (q0 + vm * (t - half * s.pj_t_acc[j]), vm, F::of(0.0))
         } else if code == PIECE_DECEL {
-            let remaining = job.par(P_TF_J + j) - t;
+            let remaining = s.pj_tf_j[j] - t;
             (q1 - half * a * remaining * remaining, a * remaining, -a)
         } else if code == PIECE_HOLD {
             (q1, F::of(0.0), F::of(0.0))
         } else if code == PIECE_POLY {
-            let tf = job.par(P_TRAJ_T_F);
+            let tf = s.pj_traj_t_f;
             let mut u = t / tf;
             if u < F::of(0.0) {
                 u = F::of(0.0);
@@ -559,7 +590,7 @@ fn mb_point<F: Real>(
         e_off + dim,
         job.tab(pt + 1),
         ax,
-        ay + job.par(P_G),
+        ay + s.pj_g,
     );
 }
 
@@ -612,7 +643,7 @@ fn mb_link_end<F: Real>(
     let z = F::of(0.0);
     let nq = job.h.n_joints as usize;
     let base = job.h.table_base as usize + base_off;
-    let g = job.par(P_G);
+    let g = s.pj_g;
     // Elastic coordinates are contiguous from nq, and a rigid link's e_off is where the
     // elastic coordinates of the links before it end.
     let e_end = e_off + dim;
@@ -799,7 +830,7 @@ fn cl_link<F: Real>(
         s.gx[k] = c * s.jox[k] + sn * s.joy[k];
         s.gy[k] = -sn * s.jox[k] + c * s.joy[k];
     }
-    let g = job.par(P_G);
+    let g = s.pj_g;
     let a0x = c * s.mb_acox + sn * (s.mb_acoy + g);
     let a0y = -sn * s.mb_acox + c * (s.mb_acoy + g);
     // Quadratic terms from the invariants.
@@ -1043,7 +1074,7 @@ fn applied_forces<F: Real>(job: &Job<F>, s: &mut Scratch<F>, zero_tau: bool) {
     let nq = h.n_joints as usize;
     for j in 0..nq {
         let tau = if zero_tau { F::of(0.0) } else { s.tau[j] };
-        s.forces[j] = tau - job.par(P_KF + j) * s.x[j] - job.par(P_FRICTION + j) * s.xd[j];
+        s.forces[j] = tau - s.pj_kf[j] * s.x[j] - s.pj_friction[j] * s.xd[j];
     }
     // The kernel's generated links_forces: the flexible links only.
     for l in 0..nq {
@@ -1060,8 +1091,7 @@ fn inverse_dynamics<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
     mass_and_bias(job, s, Which::Rigid);
     let n = job.h.n_joints as usize;
     for a in 0..n {
-        let mut t =
-            s.bias[a] + job.par(P_KF + a) * s.q_ref[a] + job.par(P_FRICTION + a) * s.qd_ref[a];
+        let mut t = s.bias[a] + s.pj_kf[a] * s.q_ref[a] + s.pj_friction[a] * s.qd_ref[a];
         for b in 0..n {
             t += s.m[a + b * n] * s.qdd_ref[b];
         }
@@ -1141,8 +1171,8 @@ fn evaluate<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) -> Resu
         }
         if h.mode == MODE_PD {
             for j in 0..nq {
-                s.tau[j] += job.par(P_KP + j) * (s.q_ref[j] - s.x[j])
-                    + job.par(P_KD + j) * (s.qd_ref[j] - s.xd[j]);
+                s.tau[j] +=
+                    s.pj_kp[j] * (s.q_ref[j] - s.x[j]) + s.pj_kd[j] * (s.qd_ref[j] - s.xd[j]);
             }
         }
     }
@@ -1334,7 +1364,7 @@ fn observe<F: Real>(
             fail(st, OUT_RUNAWAY_JOINT, t, j as u32, err);
             return false;
         }
-        if s.defl[j].abs() > job.par(P_LENGTH + j) {
+        if s.defl[j].abs() > s.pj_length[j] {
             fail(st, OUT_RUNAWAY_DEFL, t, j as u32, s.defl[j]);
             return false;
         }
@@ -1356,14 +1386,11 @@ fn observe<F: Real>(
         r[S_TIP_ERR_TF] = tip_err;
         st.i[I_HAS_TF] = 1;
     } else if !in_move {
-        let (rx, ry) = (
-            s.tip[0] - job.par(P_REST_TIP),
-            s.tip[1] - job.par(P_REST_TIP + 1),
-        );
+        let (rx, ry) = (s.tip[0] - s.pj_rest_tip[0], s.tip[1] - s.pj_rest_tip[1]);
         let rest_err = (rx * rx + ry * ry).sqrt();
         r[S_RESIDUAL] = r[S_RESIDUAL].max(rest_err);
         r[S_RESIDUAL_RIGID] = r[S_RESIDUAL_RIGID].max(tip_err);
-        if rest_err > job.par(P_SETTLE_BAND) {
+        if rest_err > s.pj_settle_band {
             r[S_LAST_OUT] = t;
             st.i[I_HAS_LAST_OUT] = 1;
         }
@@ -1419,6 +1446,29 @@ fn first_non_finite<F: Real>(v: &[F], n: usize) -> Option<usize> {
     (0..n).find(|&a| !v[a].is_finite())
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn load_params must change together
+/// The per-job reals the stage loop reads, into the scratch (the kernel's registers).
+fn load_params<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
+    s.pj_g = job.par(P_G);
+    s.pj_traj_t_f = job.par(P_TRAJ_T_F);
+    s.pj_settle_band = job.par(P_SETTLE_BAND);
+    s.pj_rest_tip[0] = job.par(P_REST_TIP);
+    s.pj_rest_tip[1] = job.par(P_REST_TIP + 1);
+    for j in 0..job.h.n_joints as usize {
+        s.pj_q0[j] = job.par(P_Q_START + j);
+        s.pj_q1[j] = job.par(P_Q_END + j);
+        s.pj_accel[j] = job.par(P_ACCEL + j);
+        s.pj_vm[j] = job.par(P_VM + j);
+        s.pj_t_acc[j] = job.par(P_T_ACC + j);
+        s.pj_tf_j[j] = job.par(P_TF_J + j);
+        s.pj_kf[j] = job.par(P_KF + j);
+        s.pj_friction[j] = job.par(P_FRICTION + j);
+        s.pj_kp[j] = job.par(P_KP + j);
+        s.pj_kd[j] = job.par(P_KD + j);
+        s.pj_length[j] = job.par(P_LENGTH + j);
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn load_state must change together
 /// The persisted RK4 vectors into the scratch. (The kernel also copies the accumulators and
 /// counters into its registers `sr`, `si`; the twin works on `st` directly.)
@@ -1451,6 +1501,7 @@ fn store_state<F: Real>(job: &Job<F>, s: &Scratch<F>, st: &mut SimState<F>) {
 pub fn run_chunk<F: Real>(job: &Job<F>, st: &mut SimState<F>, budget: u32) {
     let mut s = Scratch::new();
     let h = job.h;
+    load_params(job, &mut s);
     load_state(job, &mut s, st);
     let n_segments = h.n_segments as usize;
     let mut done = 0;
