@@ -468,7 +468,7 @@ struct RunArgs {
     /// run shard K of N (0-based), e.g. 2/8; `sweep merge` combines the shard folders
     #[arg(long, value_name = "K/N")]
     shard: Option<String>,
-    /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (GPU)
+    /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (software GPU), ~131072 (hardware GPU)
     #[arg(long, hide = true)]
     chunk_points: Option<usize>,
     /// where to simulate: auto (a hardware GPU if any, else CPU), gpu (any adapter), cpu
@@ -573,8 +573,10 @@ fn run_sweep(a: RunArgs) -> Result<(), Failure> {
         shard,
         run: RunOptions {
             chunk_points: a.chunk_points.unwrap_or_else(|| match engine {
-                // a GPU wants thousands of simulations per dispatch
-                Engine::Gpu { .. } => (4096 / plan.models.len().max(1)).max(1),
+                // a GPU wants thousands of simulations per dispatch (100 k+ if discrete)
+                Engine::Gpu { ctx, .. } => {
+                    (ctx.chunk_simulations() / plan.models.len().max(1)).max(1)
+                }
                 Engine::Cpu => RunOptions::default_chunk_points(plan.models.len()),
             }),
             progress: if std::io::stderr().is_terminal() {

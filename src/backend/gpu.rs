@@ -56,7 +56,8 @@
 //! 65535 loop iterations in all, silently (loops unrolled at compile time do not count). The
 //! kernel therefore stops between RK4 stages, dispatches on lavapipe are sized to an
 //! estimated 30000 iterations (for small systems, where the inner loops unroll, what counts
-//! is the time loop and the mass-point loops), and a canary loop at the end of the kernel
+//! is the time loop and the mass-point loops of point-form links; a compiled link has none),
+//! and a canary loop at the end of the kernel
 //! detects a cut; the batch is then rerun with dispatches a quarter as long
 //! ([`GpuContext::canary_reruns`] counts them). Real GPUs have no such limit and get
 //! dispatches of up to 2000 steps. lavapipe also loads from storage buffers lane by lane in
