@@ -177,7 +177,45 @@ struct Scratch<F> {
     k: [F; MAX_STATE],
     acc: [F; MAX_STATE],
     ytmp: [F; MAX_STATE],
-    // carried from one link to the next by mb_link and td_link (the kernel's privates)
+    // per-job reals of the stage loop, read once per dispatch (load_params)
+    pj_g: F,
+    pj_traj_t_f: F,
+    pj_settle_band: F,
+    pj_rest_tip: [F; 2],
+    pj_q0: [F; MAX_JOINTS],
+    pj_q1: [F; MAX_JOINTS],
+    pj_accel: [F; MAX_JOINTS],
+    pj_vm: [F; MAX_JOINTS],
+    pj_t_acc: [F; MAX_JOINTS],
+    pj_tf_j: [F; MAX_JOINTS],
+    pj_kf: [F; MAX_JOINTS],
+    pj_friction: [F; MAX_JOINTS],
+    pj_kp: [F; MAX_JOINTS],
+    pj_kd: [F; MAX_JOINTS],
+    pj_length: [F; MAX_JOINTS],
+    // a compiled link's scratch (cl_link, cl_tensor), as in the kernel
+    gx: [F; MAX_DOF],
+    gy: [F; MAX_DOF],
+    cl_se: [F; MAX_DOF],
+    cl_sed: [F; MAX_DOF],
+    cl_sxe: [F; MAX_DOF],
+    cl_sxed: [F; MAX_DOF],
+    cl_nne: [F; MAX_DOF],
+    cl_nned: [F; MAX_DOF],
+    cl_vt: [F; MAX_DOF],
+    cl_uv: [F; MAX_DOF],
+    cl_wv: [F; MAX_DOF],
+    cl_un: [F; MAX_DOF],
+    cl_vjedved: [F; MAX_DOF],
+    cl_wdv: [F; MAX_DOF],
+    cl_njved: [F; MAX_DOF],
+    cl_vv: Vec<F>,
+    cl_qee: Vec<F>,
+    cl_qe: Vec<F>,
+    cl_u2: F,
+    cl_uved: F,
+    cl_wedved: F,
+    // carried from one link to the next by mb_link, cl_link and td_link (the kernel's privates)
     mb_acox: F,
     mb_acoy: F,
     mb_phi: F,
@@ -219,6 +257,42 @@ impl<F: Real> Scratch<F> {
             k: [z; MAX_STATE],
             acc: [z; MAX_STATE],
             ytmp: [z; MAX_STATE],
+            pj_g: z,
+            pj_traj_t_f: z,
+            pj_settle_band: z,
+            pj_rest_tip: [z; 2],
+            pj_q0: [z; MAX_JOINTS],
+            pj_q1: [z; MAX_JOINTS],
+            pj_accel: [z; MAX_JOINTS],
+            pj_vm: [z; MAX_JOINTS],
+            pj_t_acc: [z; MAX_JOINTS],
+            pj_tf_j: [z; MAX_JOINTS],
+            pj_kf: [z; MAX_JOINTS],
+            pj_friction: [z; MAX_JOINTS],
+            pj_kp: [z; MAX_JOINTS],
+            pj_kd: [z; MAX_JOINTS],
+            pj_length: [z; MAX_JOINTS],
+            gx: [z; MAX_DOF],
+            gy: [z; MAX_DOF],
+            cl_se: [z; MAX_DOF],
+            cl_sed: [z; MAX_DOF],
+            cl_sxe: [z; MAX_DOF],
+            cl_sxed: [z; MAX_DOF],
+            cl_nne: [z; MAX_DOF],
+            cl_nned: [z; MAX_DOF],
+            cl_vt: [z; MAX_DOF],
+            cl_uv: [z; MAX_DOF],
+            cl_wv: [z; MAX_DOF],
+            cl_un: [z; MAX_DOF],
+            cl_vjedved: [z; MAX_DOF],
+            cl_wdv: [z; MAX_DOF],
+            cl_njved: [z; MAX_DOF],
+            cl_vv: vec![z; MAX_DOF * MAX_DOF],
+            cl_qee: vec![z; MAX_DOF * MAX_DOF],
+            cl_qe: vec![z; MAX_DOF * MAX_DOF * MAX_DOF],
+            cl_u2: z,
+            cl_uved: z,
+            cl_wedved: z,
             mb_acox: z,
             mb_acoy: z,
             mb_phi: z,
@@ -256,21 +330,21 @@ fn traj_eval<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) {
     let half = F::of(0.5);
     for j in 0..nq {
         let code = (piece >> (PIECE_BITS * j as u32)) & 7;
-        let q0 = job.par(P_Q_START + j);
-        let q1 = job.par(P_Q_END + j);
-        let a = job.par(P_ACCEL + j);
-        let vm = job.par(P_VM + j);
+        let q0 = s.pj_q0[j];
+        let q1 = s.pj_q1[j];
+        let a = s.pj_accel[j];
+        let vm = s.pj_vm[j];
         let (q, qd, qdd) = if code == PIECE_ACCEL {
             (q0 + half * a * t * t, a * t, a)
         } else if code == PIECE_CRUISE {
-            (q0 + vm * (t - half * job.par(P_T_ACC + j)), vm, F::of(0.0))
+            (q0 + vm * (t - half * s.pj_t_acc[j]), vm, F::of(0.0))
         } else if code == PIECE_DECEL {
-            let remaining = job.par(P_TF_J + j) - t;
+            let remaining = s.pj_tf_j[j] - t;
             (q1 - half * a * remaining * remaining, a * remaining, -a)
         } else if code == PIECE_HOLD {
             (q1, F::of(0.0), F::of(0.0))
         } else if code == PIECE_POLY {
-            let tf = job.par(P_TRAJ_T_F);
+            let tf = s.pj_traj_t_f;
             let mut u = t / tf;
             if u < F::of(0.0) {
                 u = F::of(0.0);
@@ -516,7 +590,7 @@ fn mb_point<F: Real>(
         e_off + dim,
         job.tab(pt + 1),
         ax,
-        ay + job.par(P_G),
+        ay + s.pj_g,
     );
 }
 
@@ -569,7 +643,7 @@ fn mb_link_end<F: Real>(
     let z = F::of(0.0);
     let nq = job.h.n_joints as usize;
     let base = job.h.table_base as usize + base_off;
-    let g = job.par(P_G);
+    let g = s.pj_g;
     // Elastic coordinates are contiguous from nq, and a rigid link's e_off is where the
     // elastic coordinates of the links before it end.
     let e_end = e_off + dim;
@@ -609,6 +683,316 @@ fn mb_link_end<F: Real>(
     }
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn cl_tensor must change together
+/// The cubic and quartic terms of a link with foreshortening, contracting `T` (at `t3`) and
+/// `Q` (at `q4`) with its coordinates (`compiled.rs` fn `tensor_terms`). Model chain only.
+fn cl_tensor<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    t3: usize,
+    q4: usize,
+    dim: usize,
+    e_off: usize,
+) {
+    let z = F::of(0.0);
+    let d = dim;
+    let (x, xd) = (s.x, s.xd);
+    // qe[a,b,c] = sum_k Q_abck e_k
+    for abc in 0..d * d * d {
+        let mut r = z;
+        for k in 0..d {
+            r += job.tab(q4 + abc * d + k) * x[e_off + k];
+        }
+        s.cl_qe[abc] = r;
+    }
+    // qee[a,b] = sum_c qe[a,b,c] e_c
+    for ab in 0..d * d {
+        let mut r = z;
+        for c in 0..d {
+            r += s.cl_qe[ab * d + c] * x[e_off + c];
+        }
+        s.cl_qee[ab] = r;
+    }
+    s.cl_u2 = z;
+    s.cl_uved = z;
+    for a in 0..d {
+        let (mut r, mut rd) = (z, z);
+        for b in 0..d {
+            r += s.cl_qee[a * d + b] * x[e_off + b];
+            rd += s.cl_qee[a * d + b] * xd[e_off + b];
+        }
+        s.cl_uv[a] = F::of(-0.5) * r;
+        s.cl_u2 += F::of(0.25) * x[e_off + a] * r;
+        s.cl_uved -= F::of(0.5) * x[e_off + a] * rd;
+    }
+    // vv_ij = sum_b qe[i,b,j] e_b
+    for i in 0..d {
+        for j in 0..d {
+            let mut r = z;
+            for b in 0..d {
+                r += s.cl_qe[(i * d + b) * d + j] * x[e_off + b];
+            }
+            s.cl_vv[i * d + j] = r;
+        }
+    }
+    // vjedved_j = sum_cd qe[c,d,j] ed_c ed_d
+    for j in 0..d {
+        let mut r = z;
+        for c in 0..d {
+            let mut rc = z;
+            for dd in 0..d {
+                rc += s.cl_qe[(c * d + dd) * d + j] * xd[e_off + dd];
+            }
+            r += xd[e_off + c] * rc;
+        }
+        s.cl_vjedved[j] = r;
+    }
+    // wv_j = T(e, j, e), wdv_j = T(ed, j, e), wedved = T(e, ed, ed)
+    s.cl_wedved = z;
+    for j in 0..d {
+        s.cl_wv[j] = z;
+        s.cl_wdv[j] = z;
+    }
+    for a in 0..d {
+        for b in 0..d {
+            let (mut te, mut ted) = (z, z);
+            for c in 0..d {
+                let tv = job.tab(t3 + (a * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            s.cl_wv[b] += x[e_off + a] * te;
+            s.cl_wdv[b] += xd[e_off + a] * te;
+            s.cl_wedved += x[e_off + a] * xd[e_off + b] * ted;
+        }
+    }
+    // un_j = -1/2 T(j, e, e), njved_j = T(j, e, ed)
+    for j in 0..d {
+        let (mut un, mut nj) = (z, z);
+        for b in 0..d {
+            let (mut te, mut ted) = (z, z);
+            for c in 0..d {
+                let tv = job.tab(t3 + (j * d + b) * d + c);
+                te += tv * x[e_off + c];
+                ted += tv * xd[e_off + c];
+            }
+            un += x[e_off + b] * te;
+            nj += x[e_off + b] * ted;
+        }
+        s.cl_un[j] = F::of(-0.5) * un;
+        s.cl_njved[j] = nj;
+    }
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn cl_link must change together
+/// Link `i` into `M` and the bias from its pre-integrated invariants at table offset
+/// `inv_off` (`compiled.rs` fn `link_stage`; the tensor form with foreshortening), and the
+/// frame of the next link: in place of [`mb_link_begin`] .. [`mb_link_end`].
+#[allow(clippy::too_many_arguments)]
+fn cl_link<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    ndof: usize,
+    i: usize,
+    base_off: usize,
+    inv_off: usize,
+    dim: usize,
+    e_off: usize,
+    n_points: usize,
+) {
+    let z = F::of(0.0);
+    let (half, two) = (F::of(0.5), F::of(2.0));
+    let nq = job.h.n_joints as usize;
+    let d = dim;
+    let base = job.h.table_base as usize + base_off;
+    let inv = job.h.table_base as usize + inv_off;
+    let fs = job.h.foreshortening != 0 && dim > 0;
+    let rec = link_record(job, dim);
+    let tip = base + L_HEAD + n_points * rec;
+    let n1 = inv + INV_HEAD;
+    let nx = n1 + d;
+    let nn = nx + d;
+    let s1 = nn + d * d;
+    let sx = s1 + d * d;
+    let t3 = sx + d * d;
+    let q4 = t3 + d * d * d;
+    let lm = job.tab(inv);
+    let n_prev = i + 1 + e_off - nq;
+    s.mb_phi += coord(s, which, i);
+    s.mb_phid += vel(s, which, i);
+    let phid = s.mb_phid;
+    s.a_phi[i] = F::of(1.0);
+    let (sn, c) = s.mb_phi.sin_cos();
+    // Origin Jacobian and acceleration in the link frame.
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        s.gx[k] = c * s.jox[k] + sn * s.joy[k];
+        s.gy[k] = -sn * s.jox[k] + c * s.joy[k];
+    }
+    let g = s.pj_g;
+    let a0x = c * s.mb_acox + sn * (s.mb_acoy + g);
+    let a0y = -sn * s.mb_acox + c * (s.mb_acoy + g);
+    // Quadratic terms from the invariants.
+    let (mut w1, mut wd1) = (z, z);
+    for a in 0..d {
+        w1 += job.tab(n1 + a) * coord(s, which, e_off + a);
+        wd1 += job.tab(n1 + a) * vel(s, which, e_off + a);
+    }
+    for a in 0..d {
+        let (mut r, mut rd) = (z, z);
+        for b in 0..d {
+            r += job.tab(nn + a * d + b) * coord(s, which, e_off + b);
+            rd += job.tab(nn + a * d + b) * vel(s, which, e_off + b);
+        }
+        s.cl_nne[a] = r;
+        s.cl_nned[a] = rd;
+    }
+    for a in 0..d {
+        let (mut se, mut sed, mut sxe, mut sxed) = (z, z, z, z);
+        if fs {
+            for b in 0..d {
+                se += job.tab(s1 + a * d + b) * coord(s, which, e_off + b);
+                sed += job.tab(s1 + a * d + b) * vel(s, which, e_off + b);
+                sxe += job.tab(sx + a * d + b) * coord(s, which, e_off + b);
+                sxed += job.tab(sx + a * d + b) * vel(s, which, e_off + b);
+            }
+        }
+        s.cl_se[a] = se;
+        s.cl_sed[a] = sed;
+        s.cl_sxe[a] = sxe;
+        s.cl_sxed[a] = sxed;
+    }
+    if fs {
+        cl_tensor(job, s, t3, q4, d, e_off);
+    } else {
+        for a in 0..d {
+            s.cl_uv[a] = z;
+            s.cl_wv[a] = z;
+            s.cl_un[a] = z;
+            s.cl_vjedved[a] = z;
+            s.cl_wdv[a] = z;
+            s.cl_njved[a] = z;
+            for b in 0..d {
+                s.cl_vv[a * d + b] = z;
+            }
+        }
+        s.cl_u2 = z;
+        s.cl_uved = z;
+        s.cl_wedved = z;
+    }
+    let (mut e_se, mut e_sxe, mut e_nne, mut e_sed) = (z, z, z, z);
+    let (mut ed_sed, mut e_sxed, mut e_nned) = (z, z, z);
+    for a in 0..d {
+        let e = coord(s, which, e_off + a);
+        let ed = vel(s, which, e_off + a);
+        e_se += e * s.cl_se[a];
+        e_sxe += e * s.cl_sxe[a];
+        e_nne += e * s.cl_nne[a];
+        e_sed += e * s.cl_sed[a];
+        ed_sed += ed * s.cl_sed[a];
+        e_sxed += e * s.cl_sxed[a];
+        e_nned += e * s.cl_nned[a];
+    }
+    let ubar = -half * e_se;
+    let (pbx, pby) = (job.tab(inv + 1) + ubar, w1);
+    let ipp = job.tab(inv + 2) - e_sxe + s.cl_u2 + e_nne + job.tab(base + L_HUB_INERTIA);
+    let (pdbx, pdby) = (-e_sed, wd1);
+    let pddbx = -ed_sed;
+    let p_pd = -e_sxed - s.cl_uved + e_nned;
+    let ep_pdd = s.cl_wedved;
+    // F = int a_c dm in the link frame, H = int (E p).a_c dm.
+    let fx = lm * a0x - phid * phid * pbx - two * phid * pdby + pddbx;
+    let fy = lm * a0y - phid * phid * pby + two * phid * pdbx;
+    let (epx, epy) = (-pby, pbx);
+    let h = epx * a0x + epy * a0y + two * phid * p_pd + ep_pdd;
+    // Rows and columns that move the frame.
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        let (gxk, gyk, ak) = (s.gx[k], s.gy[k], s.a_phi[k]);
+        s.bias[k] += gxk * fx + gyk * fy + ak * h;
+        let gpk = gxk * epx + gyk * epy;
+        for ib in 0..n_prev {
+            if ib >= ia {
+                let q = active_column(ib, i, nq);
+                let (gxq, gyq, aq) = (s.gx[q], s.gy[q], s.a_phi[q]);
+                let gpq = gxq * epx + gyq * epy;
+                s.m[k + q * ndof] +=
+                    lm * (gxk * gxq + gyk * gyq) + aq * gpk + ak * gpq + ak * aq * ipp;
+            }
+        }
+        for j in 0..d {
+            // int P_j dm = (-(S1 e)_j, N1_j); int (E p).P_j = wv + nx + un
+            let epp = s.cl_wv[j] + job.tab(nx + j) + s.cl_un[j];
+            s.m[k + (e_off + j) * ndof] += -gxk * s.cl_se[j] + gyk * job.tab(n1 + j) + ak * epp;
+        }
+    }
+    // The link's own elastic rows.
+    for a in 0..d {
+        let row = e_off + a;
+        let pp = -s.cl_sxe[a] - s.cl_uv[a] + s.cl_nne[a];
+        let pepd = s.cl_wdv[a] - s.cl_njved[a];
+        let ppdd = s.cl_vjedved[a];
+        s.bias[row] +=
+            -s.cl_se[a] * a0x + job.tab(n1 + a) * a0y - phid * phid * pp + two * phid * pepd + ppdd;
+        for b in 0..d {
+            if b >= a {
+                s.m[row + (e_off + b) * ndof] += job.tab(nn + a * d + b) + s.cl_vv[a * d + b];
+            }
+        }
+    }
+    // The tip: origin of the next link.
+    let (mut ut, mut wt, mut wdt, mut udt, mut uddt) = (z, z, z, z, z);
+    for a in 0..d {
+        wt += job.tab(tip + 2 + a) * coord(s, which, e_off + a);
+        wdt += job.tab(tip + 2 + a) * vel(s, which, e_off + a);
+    }
+    if fs {
+        for a in 0..d {
+            let (mut r, mut rd) = (z, z);
+            for b in 0..d {
+                r += job.tab(tip + 2 + d + a * d + b) * coord(s, which, e_off + b);
+                rd += job.tab(tip + 2 + d + a * d + b) * vel(s, which, e_off + b);
+            }
+            s.cl_vt[a] = r;
+            ut -= half * coord(s, which, e_off + a) * r;
+            udt -= r * vel(s, which, e_off + a);
+            uddt -= vel(s, which, e_off + a) * rd;
+        }
+    }
+    let (px, py) = (job.tab(base + L_LENGTH) + ut, wt);
+    let (rpx, rpy) = (c * px - sn * py, sn * px + c * py);
+    let (rpdx, rpdy) = (c * udt - sn * wdt, sn * udt + c * wdt);
+    for ia in 0..n_prev {
+        let k = active_column(ia, i, nq);
+        s.jox[k] -= rpy * s.a_phi[k];
+        s.joy[k] += rpx * s.a_phi[k];
+    }
+    for a in 0..d {
+        let dpx = if fs { -s.cl_vt[a] } else { z };
+        let dpy = job.tab(tip + 2 + a);
+        s.jox[e_off + a] = c * dpx - sn * dpy;
+        s.joy[e_off + a] = sn * dpx + c * dpy;
+    }
+    s.mb_acox += -phid * phid * rpx - two * phid * rpdy + c * uddt;
+    s.mb_acoy += -phid * phid * rpy + two * phid * rpdx + sn * uddt;
+    if d > 0 {
+        let (mut slope, mut sloped) = (z, z);
+        for a in 0..d {
+            let r = job.tab(tip + rec + a);
+            slope += r * coord(s, which, e_off + a);
+            sloped += r * vel(s, which, e_off + a);
+            s.a_phi[e_off + a] = r;
+        }
+        s.mb_phi += slope;
+        s.mb_phid += sloped;
+    }
+    let tip_inertia = job.tab(base + L_TIP_INERTIA);
+    if tip_inertia > z {
+        add_rotary(s, ndof, i, nq, e_off + d, tip_inertia);
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn mass_and_bias must change together
 /// `M(x)` (column-major, `ndof` stride, both triangles) and the bias
 /// `sum dm J^T (Jdot xd + [0, g])` of the model chain at `(x, xd)` or of the rigid chain at
@@ -639,6 +1023,11 @@ fn mass_and_bias<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) {
     // The kernel's generated links_mb_model / links_mb_rigid: these calls per link.
     for i in 0..nq {
         let (b, d, e, p) = link_args(h, slot0 + i);
+        if h.link_form[slot0 + i] == FORM_COMPILED {
+            let inv = h.link_inv[slot0 + i] as usize;
+            cl_link(job, s, which, ndof, i, b, inv, d, e, p);
+            continue;
+        }
         mb_link_begin(job, s, which, ndof, i, b, d, e);
         mb_points(job, s, which, ndof, i, b, d, e, p);
         mb_link_end(job, s, which, ndof, i, b, d, e, p);
@@ -685,7 +1074,7 @@ fn applied_forces<F: Real>(job: &Job<F>, s: &mut Scratch<F>, zero_tau: bool) {
     let nq = h.n_joints as usize;
     for j in 0..nq {
         let tau = if zero_tau { F::of(0.0) } else { s.tau[j] };
-        s.forces[j] = tau - job.par(P_KF + j) * s.x[j] - job.par(P_FRICTION + j) * s.xd[j];
+        s.forces[j] = tau - s.pj_kf[j] * s.x[j] - s.pj_friction[j] * s.xd[j];
     }
     // The kernel's generated links_forces: the flexible links only.
     for l in 0..nq {
@@ -702,8 +1091,7 @@ fn inverse_dynamics<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
     mass_and_bias(job, s, Which::Rigid);
     let n = job.h.n_joints as usize;
     for a in 0..n {
-        let mut t =
-            s.bias[a] + job.par(P_KF + a) * s.q_ref[a] + job.par(P_FRICTION + a) * s.qd_ref[a];
+        let mut t = s.bias[a] + s.pj_kf[a] * s.q_ref[a] + s.pj_friction[a] * s.qd_ref[a];
         for b in 0..n {
             t += s.m[a + b * n] * s.qdd_ref[b];
         }
@@ -783,8 +1171,8 @@ fn evaluate<F: Real>(job: &Job<F>, s: &mut Scratch<F>, t: F, piece: u32) -> Resu
         }
         if h.mode == MODE_PD {
             for j in 0..nq {
-                s.tau[j] += job.par(P_KP + j) * (s.q_ref[j] - s.x[j])
-                    + job.par(P_KD + j) * (s.qd_ref[j] - s.xd[j]);
+                s.tau[j] +=
+                    s.pj_kp[j] * (s.q_ref[j] - s.x[j]) + s.pj_kd[j] * (s.qd_ref[j] - s.xd[j]);
             }
         }
     }
@@ -976,7 +1364,7 @@ fn observe<F: Real>(
             fail(st, OUT_RUNAWAY_JOINT, t, j as u32, err);
             return false;
         }
-        if s.defl[j].abs() > job.par(P_LENGTH + j) {
+        if s.defl[j].abs() > s.pj_length[j] {
             fail(st, OUT_RUNAWAY_DEFL, t, j as u32, s.defl[j]);
             return false;
         }
@@ -998,14 +1386,11 @@ fn observe<F: Real>(
         r[S_TIP_ERR_TF] = tip_err;
         st.i[I_HAS_TF] = 1;
     } else if !in_move {
-        let (rx, ry) = (
-            s.tip[0] - job.par(P_REST_TIP),
-            s.tip[1] - job.par(P_REST_TIP + 1),
-        );
+        let (rx, ry) = (s.tip[0] - s.pj_rest_tip[0], s.tip[1] - s.pj_rest_tip[1]);
         let rest_err = (rx * rx + ry * ry).sqrt();
         r[S_RESIDUAL] = r[S_RESIDUAL].max(rest_err);
         r[S_RESIDUAL_RIGID] = r[S_RESIDUAL_RIGID].max(tip_err);
-        if rest_err > job.par(P_SETTLE_BAND) {
+        if rest_err > s.pj_settle_band {
             r[S_LAST_OUT] = t;
             st.i[I_HAS_LAST_OUT] = 1;
         }
@@ -1061,6 +1446,29 @@ fn first_non_finite<F: Real>(v: &[F], n: usize) -> Option<usize> {
     (0..n).find(|&a| !v[a].is_finite())
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn load_params must change together
+/// The per-job reals the stage loop reads, into the scratch (the kernel's registers).
+fn load_params<F: Real>(job: &Job<F>, s: &mut Scratch<F>) {
+    s.pj_g = job.par(P_G);
+    s.pj_traj_t_f = job.par(P_TRAJ_T_F);
+    s.pj_settle_band = job.par(P_SETTLE_BAND);
+    s.pj_rest_tip[0] = job.par(P_REST_TIP);
+    s.pj_rest_tip[1] = job.par(P_REST_TIP + 1);
+    for j in 0..job.h.n_joints as usize {
+        s.pj_q0[j] = job.par(P_Q_START + j);
+        s.pj_q1[j] = job.par(P_Q_END + j);
+        s.pj_accel[j] = job.par(P_ACCEL + j);
+        s.pj_vm[j] = job.par(P_VM + j);
+        s.pj_t_acc[j] = job.par(P_T_ACC + j);
+        s.pj_tf_j[j] = job.par(P_TF_J + j);
+        s.pj_kf[j] = job.par(P_KF + j);
+        s.pj_friction[j] = job.par(P_FRICTION + j);
+        s.pj_kp[j] = job.par(P_KP + j);
+        s.pj_kd[j] = job.par(P_KD + j);
+        s.pj_length[j] = job.par(P_LENGTH + j);
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn load_state must change together
 /// The persisted RK4 vectors into the scratch. (The kernel also copies the accumulators and
 /// counters into its registers `sr`, `si`; the twin works on `st` directly.)
@@ -1093,6 +1501,7 @@ fn store_state<F: Real>(job: &Job<F>, s: &Scratch<F>, st: &mut SimState<F>) {
 pub fn run_chunk<F: Real>(job: &Job<F>, st: &mut SimState<F>, budget: u32) {
     let mut s = Scratch::new();
     let h = job.h;
+    load_params(job, &mut s);
     load_state(job, &mut s, st);
     let n_segments = h.n_segments as usize;
     let mut done = 0;
