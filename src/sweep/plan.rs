@@ -305,8 +305,9 @@ impl Plan {
         out
     }
 
-    /// Estimated RK4 steps of one item (`t_end / dt`), the cost unit of `validate` and of
-    /// shard balancing. The highest frequency is computed once per distinct arm and model.
+    /// Estimated RK4 steps of one item, the cost unit of `validate` and of shard balancing:
+    /// for RK4 the steps a completed run takes (`t_end / dt` and one more per interval a kink,
+    /// a sample time or `t_f` splits), for Dormand-Prince `t_end / sample_dt`. The highest frequency is computed once per distinct arm and model.
     pub fn estimate_steps(&self, scenario: &Scenario, model: &str) -> Result<u64, SimError> {
         use crate::simulate::{Integrator, StepSize};
         let flexible = crate::simulate::parse_model(model, scenario.arm.links.len())?;
@@ -341,7 +342,15 @@ impl Plan {
                 dt
             }
         };
-        Ok((scenario.t_end / dt).ceil().max(1.0) as u64)
+        Ok(match scenario.integrator {
+            // exactly what the run takes when it completes: equal steps between the stops
+            // (kinks, samples, t_f), so a kink adds a step
+            Integrator::Rk4(_) => {
+                crate::integrate::rk4_step_count(dt, 0.0, scenario.t_end, &scenario.stops()) as u64
+            }
+            // adaptive: the steps are not known before the run; one per sample interval
+            Integrator::Dopri5 { .. } => (scenario.t_end / dt).ceil().max(1.0) as u64,
+        })
     }
 
     fn resolve_heatmaps(&self) -> Result<Vec<Heatmap>, PlanError> {
