@@ -128,7 +128,8 @@ enum Command {
         #[arg(long, default_value = "sweeps/paper.toml")]
         file: PathBuf,
     },
-    /// Expand the grid and report its size and estimated cost; runs nothing.
+    /// Expand the grid and report its size and estimated cost (RK4 steps, and wall time on
+    /// this machine from a calibration of a few seconds); runs no sweep.
     Validate {
         file: PathBuf,
         #[arg(long = "set", value_name = "PATH=VALUE")]
@@ -139,6 +140,12 @@ enum Command {
         /// above this many points, report the size only unless --yes is given
         #[arg(long, default_value_t = 100_000)]
         max_points: usize,
+        /// worker threads the estimate is for, as `sweep run --threads` (default: all cores)
+        #[arg(long)]
+        threads: Option<usize>,
+        /// the backend `sweep run --backend` would use (the estimate is for the CPU path)
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: Backend,
     },
     /// Redraw a picture from a finished run: a heatmap (--y, --metric, --model), the domain map
     /// (--y, --domains), or a profile along one axis (no --y: --metric, or --domains).
@@ -259,6 +266,7 @@ fn main() -> ExitCode {
             *backend != Backend::Cpu
         }
         Command::Run(args) => args.backend != Backend::Cpu,
+        Command::Validate { backend, .. } => *backend != Backend::Cpu,
         _ => false,
     };
     let _runtime_dir = may_open_gpu.then(PrivateRuntimeDir::install);
@@ -323,7 +331,9 @@ fn main() -> ExitCode {
             sets,
             yes,
             max_points,
-        } => run_validate(&file, &sets, yes, max_points),
+            threads,
+            backend,
+        } => run_validate(&file, &sets, yes, max_points, threads, backend),
         Command::Plot {
             results,
             x,
@@ -808,6 +818,8 @@ fn run_validate(
     sets: &[String],
     yes: bool,
     max_points: usize,
+    threads: Option<usize>,
+    backend: Backend,
 ) -> Result<(), Failure> {
     let plan = Plan::load(file, &parse_sets(sets)?).map_err(Failure::input)?;
     if plan.n_points() > max_points && !yes {
@@ -821,6 +833,7 @@ fn run_validate(
         println!("axes: {}", plan.axis_names().join(", "));
         return Ok(());
     }
+    set_threads(threads)?;
     let v = flexsweep::sweep::validate(&plan);
     println!(
         "{} points x {} models = {} simulations; {} invalid points; estimated {} RK4 steps in total",
@@ -834,7 +847,73 @@ fn run_validate(
         println!("  point {p} invalid: {reason}");
     }
     println!("axes: {}", plan.axis_names().join(", "));
+    // Which backend `run` would take; only the CPU path is calibrated.
+    let gpu = gpu_context(backend)?;
+    if v.structures.is_empty() {
+        println!("estimated wall time: none (no valid simulation to run)");
+        return Ok(());
+    }
+    let e = flexsweep::sweep::cost::estimate(&plan, &v, VALIDATE_CALIBRATION_S);
+    print!("{}", estimate_lines(&e, gpu.as_ref()));
     Ok(())
+}
+
+/// Seconds of simulation the calibration of `sweep validate` may spend (it takes a little
+/// more: every structure runs at least one pair of batches).
+const VALIDATE_CALIBRATION_S: f64 = 1.5;
+
+/// The wall-time estimate as `sweep validate` prints it: the rates measured per structure and
+/// the sum, with what it rests on.
+fn estimate_lines(e: &flexsweep::sweep::cost::Estimate, gpu: Option<&GpuContext>) -> String {
+    use flexsweep::sweep::cost::duration;
+    use std::fmt::Write;
+    let mut out = String::new();
+    let threads = format!(
+        "{} thread{}",
+        e.threads,
+        if e.threads == 1 { "" } else { "s" }
+    );
+    let _ = writeln!(
+        out,
+        "calibrated on {} runs, cpu, {threads} ({} of short slices of each structure's schedule):",
+        e.runs,
+        duration(e.calibration_s)
+    );
+    for s in &e.structures {
+        let _ = writeln!(
+            out,
+            "  {}: {} simulations, {} RK4 steps; measured {} RK4 steps x sims/s + {} per \
+             simulation -> {}",
+            s.tally.structure.describe(),
+            s.tally.items,
+            s.tally.steps,
+            sig3(s.rate),
+            duration(s.per_sim_s),
+            duration(s.seconds)
+        );
+    }
+    let _ = writeln!(
+        out,
+        "  resolving every point twice (progress weights, chunks; measured once here): {}; \
+         writing and reading back the rows ({} per row, one thread): {}",
+        duration(e.setup_s),
+        duration(e.row_s),
+        duration(e.output_s)
+    );
+    let _ = writeln!(
+        out,
+        "estimated wall time: {} (cpu, {threads}; pictures not included)",
+        duration(e.seconds)
+    );
+    if let Some(ctx) = gpu {
+        let _ = writeln!(
+            out,
+            "note: `sweep run` would simulate on the GPU ({}); the estimate above is for the \
+             CPU path: the GPU is not calibrated",
+            ctx.adapter_summary().name
+        );
+    }
+    out
 }
 
 fn run_modes(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {

@@ -1,6 +1,7 @@
 //! Sweeps: grid expansion ([`grid`]), the plan of (point, model) items ([`plan`]), their
 //! execution ([`run`]) and a whole study from file to folder ([`run_study`]).
 
+pub mod cost;
 pub mod grid;
 pub mod plan;
 pub mod run;
@@ -39,6 +40,11 @@ pub struct StudyReport {
     /// the paper's comparison, small grids only
     #[serde(skip)]
     pub comparison: Vec<study::Comparison>,
+    /// what this process simulated (`counts` also holds chunks done before a resume)
+    pub ran: Counts,
+    /// RK4 steps x simulations per second: `ran`'s steps over the wall time (for a merge, all
+    /// steps over the shards' wall times summed)
+    pub rk4_steps_per_s: f64,
 }
 
 /// Why a study failed after it was planned.
@@ -208,6 +214,8 @@ pub fn run_study(
             files: vec![dir.join("results.csv"), dir.join("domains.csv")],
             resumed_chunks: points.len().div_ceil(chunk_points),
             comparison: vec![],
+            ran: Counts::default(),
+            rk4_steps_per_s: 0.0,
         };
         if options.shard.is_none() {
             finish_pictures(plan, dir, &mut report)?;
@@ -298,10 +306,13 @@ pub fn run_study(
     let total = if resumed_chunks > 0 {
         Counts {
             sim_s: counts.sim_s,
+            gpu_items: counts.gpu_items,
+            gpu_steps: counts.gpu_steps,
+            gpu_sim_s: counts.gpu_sim_s,
             ..count_rows(&dir.join("results.csv"))?
         }
     } else {
-        counts
+        counts.clone()
     };
     let wall_s = start.elapsed().as_secs_f64();
     let mut report = StudyReport {
@@ -313,6 +324,8 @@ pub fn run_study(
         files: vec![dir.join("results.csv"), dir.join("domains.csv")],
         resumed_chunks,
         comparison: vec![],
+        rk4_steps_per_s: counts.steps as f64 / wall_s.max(1e-9),
+        ran: counts,
     };
     let shard = options.shard.map(|(k, n)| (k, n, range.clone()));
     if shard.is_none() {
@@ -400,6 +413,10 @@ fn write_manifest(
         // share of thread time not spent inside simulations: planning, scheduling, output
         "engine_overhead": 1.0 - report.counts.sim_s / (report.wall_s * report.threads as f64).max(1e-9),
         "resumed_chunks": report.resumed_chunks,
+        // the measured throughput, the unit of `sweep validate`'s estimate and `sweep bench`
+        "rk4_steps_per_s": report.rk4_steps_per_s,
+        "rate_by_backend": rate_by_backend(&report.ran, report.threads),
+        "peak_rss_mb": peak_rss_mb(),
     });
     if let Some((k, n, range)) = shard {
         manifest["shard"] = serde_json::json!({
@@ -416,6 +433,47 @@ fn write_manifest(
     }
     let text = serde_json::to_string_pretty(&manifest).unwrap_or_default();
     study::write_atomic(&dir.join("manifest.json"), text.as_bytes())
+}
+
+/// The simulations of each backend a run used, with their RK4 steps x simulations per second
+/// while that backend was busy: for the CPU its threads' seconds inside simulations over the
+/// thread count, for the GPU the time of its batches. Empty when this process ran nothing.
+fn rate_by_backend(ran: &Counts, threads: usize) -> serde_json::Value {
+    let mut out = serde_json::Map::new();
+    let cpu_s = (ran.sim_s - ran.gpu_sim_s).max(0.0) / threads.max(1) as f64;
+    let rows = [
+        (
+            "cpu",
+            ran.items - ran.gpu_items,
+            ran.steps - ran.gpu_steps,
+            cpu_s,
+        ),
+        ("gpu", ran.gpu_items, ran.gpu_steps, ran.gpu_sim_s),
+    ];
+    for (name, items, steps, busy_s) in rows {
+        if steps == 0 {
+            continue;
+        }
+        out.insert(
+            name.into(),
+            serde_json::json!({
+                "simulations": items,
+                "rk4_steps": steps,
+                "busy_s": busy_s,
+                "rk4_steps_per_s": steps as f64 / busy_s.max(1e-9),
+            }),
+        );
+    }
+    serde_json::Value::Object(out)
+}
+
+/// Peak resident memory of this process so far, MB (VmHWM of /proc/self/status; None where
+/// there is none, outside Linux).
+pub fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }
 
 /// `sweep merge`: combine shard folders into what one unsharded run writes (the CSVs byte for
@@ -555,12 +613,14 @@ pub fn merge(
     let mut report = StudyReport {
         points: plan.n_points(),
         simulations_per_s: counts.items as f64 / shard_wall.max(1e-9),
-        counts,
         wall_s: start.elapsed().as_secs_f64(),
         threads: rayon::current_num_threads(),
         files: vec![out_dir.join("results.csv"), out_dir.join("domains.csv")],
         resumed_chunks: 0,
         comparison: vec![],
+        rk4_steps_per_s: counts.steps as f64 / shard_wall.max(1e-9),
+        ran: Counts::default(),
+        counts,
     };
     finish_pictures(&plan, out_dir, &mut report)?;
     write_manifest(&plan, &report, "cpu (merged shards)", None, out_dir)?;
@@ -577,45 +637,56 @@ pub struct Validation {
     pub steps: u64,
     /// the first few invalid points and why
     pub examples: Vec<(usize, String)>,
+    /// the valid simulations by model structure, in the order first met
+    pub structures: Vec<cost::Tally>,
+    /// wall seconds this resolution of every point took (on the current rayon pool)
+    pub resolve_s: f64,
 }
 
 /// Expand the grid and resolve every point without simulating, a block of points at a time
 /// (memory stays flat however large the grid).
 pub fn validate(plan: &Plan) -> Validation {
     use rayon::prelude::*;
+    let start = std::time::Instant::now();
     let mut v = Validation {
         points: plan.n_points(),
         simulations: plan.n_items(),
         ..Default::default()
     };
     let block = 1 << 16;
-    let mut start = 0;
-    while start < plan.n_points() {
-        let end = (start + block).min(plan.n_points());
-        let per_point: Vec<(Option<String>, u64)> = (start..end)
+    let mut first = 0;
+    type PerPoint = (Option<String>, Vec<(cost::Structure, u64)>);
+    while first < plan.n_points() {
+        let end = (first + block).min(plan.n_points());
+        let per_point: Vec<PerPoint> = (first..end)
             .into_par_iter()
             .map(|p| match plan.setup(p).scenario {
-                Err(reason) => (Some(reason), 0),
+                Err(reason) => (Some(reason), vec![]),
                 Ok(s) => {
-                    let steps = plan
+                    let items = plan
                         .models
                         .iter()
-                        .map(|m| plan.estimate_steps(&s, m).unwrap_or(0))
-                        .sum();
-                    (None, steps)
+                        .filter_map(|m| {
+                            let steps = plan.estimate_steps(&s, m).ok()?;
+                            Some((cost::Structure::of(&s, m)?, steps))
+                        })
+                        .collect();
+                    (None, items)
                 }
             })
             .collect();
-        for (k, (reason, steps)) in per_point.into_iter().enumerate() {
-            v.steps += steps;
+        for (k, (reason, items)) in per_point.into_iter().enumerate() {
+            v.steps += items.iter().map(|(_, steps)| steps).sum::<u64>();
+            cost::tally(&mut v.structures, first + k, items);
             if let Some(r) = reason {
                 v.invalid_points += 1;
                 if v.examples.len() < 5 {
-                    v.examples.push((start + k, r));
+                    v.examples.push((first + k, r));
                 }
             }
         }
-        start = end;
+        first = end;
     }
+    v.resolve_s = start.elapsed().as_secs_f64();
     v
 }

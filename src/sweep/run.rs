@@ -34,6 +34,8 @@ pub struct ItemResult {
     pub stats: RunStats,
     /// wall seconds spent inside the simulation (for the engine's overhead figure)
     pub sim_s: f64,
+    /// simulated on the GPU (its share of the batch's time in `sim_s`), else on the CPU
+    pub on_gpu: bool,
 }
 
 /// The speed-domain verdict of one point (or why there is none).
@@ -53,6 +55,10 @@ pub struct Counts {
     pub steps: u64,
     /// wall seconds spent inside simulations, summed over threads
     pub sim_s: f64,
+    /// the part of `items`, `steps` and `sim_s` that ran on the GPU
+    pub gpu_items: usize,
+    pub gpu_steps: u64,
+    pub gpu_sim_s: f64,
 }
 
 /// Run one item on the CPU: simulate its point's model.
@@ -74,6 +80,7 @@ fn invalid_item(point: usize, model: usize, reason: String) -> ItemResult {
         metrics: None,
         stats: RunStats::default(),
         sim_s: 0.0,
+        on_gpu: false,
     }
 }
 
@@ -136,17 +143,18 @@ fn run_items(
     batch: &[usize],
     engine: &Engine,
     progress: &Reporter,
-    weights: &[u64],
+    weights: &[Weight],
 ) -> Vec<ItemResult> {
     use std::sync::atomic::Ordering;
     let n_models = plan.models.len();
     let items: Vec<(usize, usize)> = (0..batch.len())
         .flat_map(|b| (0..n_models).map(move |m| (b, m)))
         .collect();
-    let weight = |(b, m): (usize, usize)| weights.get(b * n_models + m).copied().unwrap_or(0);
+    let weight =
+        |(b, m): (usize, usize)| weights.get(b * n_models + m).copied().unwrap_or_default();
     let cpu = |(b, m): (usize, usize)| {
         let r = run_item(plan, &setups[b], batch[b], m);
-        progress.advance(weight((b, m)));
+        progress.advance(weight((b, m)), r.sim_s);
         r
     };
     let (ctx, lost) = match engine {
@@ -176,13 +184,10 @@ fn run_items(
             let each = start.elapsed().as_secs_f64() / jobs.len() as f64;
             for (k, r) in results.iter().enumerate() {
                 let (b, m) = items[index[k]];
-                out[index[k]] = Some(item_from_run(
-                    batch[b],
-                    m,
-                    Ok(r.to_model_run(&jobs[k])),
-                    each,
-                ));
-                progress.advance(weight(items[index[k]]));
+                let mut item = item_from_run(batch[b], m, Ok(r.to_model_run(&jobs[k])), each);
+                item.on_gpu = true;
+                out[index[k]] = Some(item);
+                progress.advance(weight(items[index[k]]), each);
             }
             if let Some(e) = error {
                 eprintln!("warning: the GPU failed ({e}); the rest of the sweep runs on the CPU");
@@ -405,12 +410,13 @@ pub fn execute(
 ) -> std::io::Result<Counts> {
     let n_models = plan.models.len();
     let size = options.chunk_points.max(1);
-    // Estimated steps of every item still to do (0 where done or invalid); only when shown.
-    let weights: Vec<u64> = if options.progress == Progress::Off {
-        vec![]
+    // Estimated steps of every item still to do (0 where done or invalid) and its model
+    // structure; only when shown.
+    let (weights, structures) = if options.progress == Progress::Off {
+        (vec![], 0)
     } else {
         let chunk_done: Vec<bool> = (0..points.len().div_ceil(size)).map(done).collect();
-        points
+        let estimated: Vec<(u64, Option<super::cost::Structure>)> = points
             .par_iter()
             .enumerate()
             .flat_map_iter(|(i, p)| {
@@ -418,12 +424,27 @@ pub fn execute(
                 let scenario = todo.then(|| plan.setup(*p).scenario.ok()).flatten();
                 (0..n_models)
                     .map(|m| match &scenario {
-                        Some(s) => plan.estimate_steps(s, &plan.models[m]).unwrap_or(0),
-                        None => 0,
+                        Some(s) => (
+                            plan.estimate_steps(s, &plan.models[m]).unwrap_or(0),
+                            super::cost::Structure::of(s, &plan.models[m]),
+                        ),
+                        None => (0, None),
                     })
                     .collect::<Vec<_>>()
             })
-            .collect()
+            .collect();
+        let mut seen: std::collections::HashMap<super::cost::Structure, u32> = Default::default();
+        let weights: Vec<Weight> = estimated
+            .into_iter()
+            .map(|(steps, s)| {
+                let next = seen.len() as u32;
+                Weight {
+                    steps,
+                    structure: s.map_or(0, |s| *seen.entry(s).or_insert(next)),
+                }
+            })
+            .collect();
+        (weights, seen.len().max(1))
     };
     let todo_items: usize = points
         .chunks(size)
@@ -431,7 +452,7 @@ pub fn execute(
         .filter(|(c, _)| !done(*c))
         .map(|(_, b)| b.len() * n_models)
         .sum();
-    let progress = Reporter::new(options.progress, weights.iter().sum(), todo_items);
+    let progress = Reporter::new(options.progress, &weights, structures, todo_items);
     // In a log, a line at least every 10 s even while one long simulation runs.
     let stop = std::sync::atomic::AtomicBool::new(false);
     let result = std::thread::scope(|scope| {
@@ -516,8 +537,17 @@ fn duration(s: f64) -> String {
     }
 }
 
+/// What one item counts for in the progress: its estimated RK4 steps, and the index of its
+/// model structure ([`super::cost::Structure`]) in this run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Weight {
+    pub steps: u64,
+    pub structure: u32,
+}
+
 /// Counts done work (estimated steps and simulations) from any worker thread and shows it as
-/// [`Progress`] says.
+/// [`Progress`] says. The percentage counts steps; the ETA weighs them by what a step of each
+/// structure has cost so far (a flexible step costs many rigid ones), measured as the run goes.
 struct Reporter {
     mode: Progress,
     bar: indicatif::ProgressBar,
@@ -533,20 +563,31 @@ struct ReporterState {
     items: usize,
     last_line: std::time::Instant,
     last_mark: u64,
+    /// per structure: estimated steps still to do, steps done, seconds inside them
+    left: Vec<u64>,
+    done_steps: Vec<u64>,
+    done_s: Vec<f64>,
 }
 
 impl Reporter {
     const EVERY_S: f64 = 10.0;
     const MARKS: u64 = 20;
 
-    fn new(mode: Progress, total_steps: u64, total_items: usize) -> Reporter {
+    fn new(mode: Progress, weights: &[Weight], structures: usize, total_items: usize) -> Reporter {
+        let total_steps: u64 = weights.iter().map(|w| w.steps).sum();
+        let mut left = vec![0u64; structures];
+        for w in weights {
+            if let Some(l) = left.get_mut(w.structure as usize) {
+                *l += w.steps;
+            }
+        }
         let bar = if mode == Progress::Bar {
             indicatif::ProgressBar::new(total_steps.max(1))
         } else {
             indicatif::ProgressBar::hidden()
         };
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {percent:>3}%  {msg}  eta {eta}")
+            indicatif::ProgressStyle::with_template("{bar:30} {percent:>3}%  {msg}")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         let now = std::time::Instant::now();
@@ -561,29 +602,40 @@ impl Reporter {
                 items: 0,
                 last_line: now,
                 last_mark: 0,
+                done_steps: vec![0; left.len()],
+                done_s: vec![0.0; left.len()],
+                left,
             }),
         }
     }
 
-    /// One simulation of `steps` estimated steps is done.
-    fn advance(&self, steps: u64) {
+    /// One simulation is done, after `sim_s` seconds inside it.
+    fn advance(&self, w: Weight, sim_s: f64) {
         if self.mode == Progress::Off {
             return;
         }
         let Ok(mut st) = self.state.lock() else {
             return;
         };
+        let steps = w.steps;
         st.steps += steps;
         st.items += 1;
+        let k = w.structure as usize;
+        if k < st.left.len() {
+            st.left[k] = st.left[k].saturating_sub(steps);
+            st.done_steps[k] += steps;
+            st.done_s[k] += sim_s;
+        }
         let elapsed = self.start.elapsed().as_secs_f64();
         match self.mode {
             Progress::Bar => {
                 self.bar.set_position(st.steps);
                 self.bar.set_message(format!(
-                    "{}/{} simulations, {}/s",
+                    "{}/{} simulations, {}/s  eta {}",
                     st.items,
                     self.total_items,
-                    sig3(st.items as f64 / elapsed.max(1e-9))
+                    sig3(st.items as f64 / elapsed.max(1e-9)),
+                    self.eta(&st, elapsed)
                 ));
             }
             Progress::Lines => {
@@ -616,12 +668,7 @@ impl Reporter {
     /// `progress: 45% (123/270 simulations, 1.23e8 of 2.73e8 estimated RK4 steps), 12 s, eta
     /// 15 s, 10.2 simulations/s`
     fn line(&self, st: &ReporterState, elapsed: f64) -> String {
-        let fraction = st.steps as f64 / self.total_steps.max(1) as f64;
-        let eta = if st.steps > 0 {
-            duration(elapsed * (1.0 - fraction).max(0.0) / fraction)
-        } else {
-            "?".into()
-        };
+        let eta = self.eta(st, elapsed);
         format!(
             "progress: {}% ({}/{} simulations, {} of {} estimated RK4 steps), {}, eta {eta}, {} simulations/s",
             st.steps * 100 / self.total_steps.max(1),
@@ -634,6 +681,33 @@ impl Reporter {
         )
     }
 
+    /// The time left: the elapsed time scaled by the work left over the work done, where work
+    /// is the seconds inside simulations, those left costing per step what the steps of their
+    /// structure have cost so far (a structure not met yet: the mean of all steps so far).
+    fn eta(&self, st: &ReporterState, elapsed: f64) -> String {
+        let done_s: f64 = st.done_s.iter().sum();
+        let done_steps: u64 = st.done_steps.iter().sum();
+        if done_steps == 0 || done_s <= 0.0 {
+            return if st.steps > 0 && st.steps >= self.total_steps {
+                duration(0.0)
+            } else {
+                "?".into()
+            };
+        }
+        let mean = done_s / done_steps as f64;
+        let left_s: f64 = (0..st.left.len())
+            .map(|k| {
+                let per_step = if st.done_steps[k] > 0 && st.done_s[k] > 0.0 {
+                    st.done_s[k] / st.done_steps[k] as f64
+                } else {
+                    mean
+                };
+                st.left[k] as f64 * per_step
+            })
+            .sum();
+        duration(elapsed * left_s / done_s)
+    }
+
     fn finish(&self) {
         self.bar.finish_and_clear();
     }
@@ -644,6 +718,11 @@ impl Counts {
         self.items += 1;
         self.steps += r.stats.steps as u64;
         self.sim_s += r.sim_s;
+        if r.on_gpu {
+            self.gpu_items += 1;
+            self.gpu_steps += r.stats.steps as u64;
+            self.gpu_sim_s += r.sim_s;
+        }
         match r.status {
             Status::Invalid(_) => self.invalid += 1,
             Status::Diverged { .. } => self.diverged += 1,
