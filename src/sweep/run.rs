@@ -416,34 +416,35 @@ pub fn execute(
         (vec![], 0)
     } else {
         let chunk_done: Vec<bool> = (0..points.len().div_ceil(size)).map(done).collect();
-        let estimated: Vec<(u64, Option<super::cost::Structure>)> = points
-            .par_iter()
-            .enumerate()
-            .flat_map_iter(|(i, p)| {
-                let todo = !chunk_done[i / size];
-                let scenario = todo.then(|| plan.setup(*p).scenario.ok()).flatten();
-                (0..n_models)
-                    .map(|m| match &scenario {
-                        Some(s) => (
-                            plan.estimate_steps(s, &plan.models[m]).unwrap_or(0),
-                            super::cost::Structure::of(s, &plan.models[m]),
-                        ),
-                        None => (0, None),
-                    })
-                    .collect::<Vec<_>>()
-            })
-            .collect();
+        // A block of points at a time: a structure per item lives only as long as its block.
         let mut seen: std::collections::HashMap<super::cost::Structure, u32> = Default::default();
-        let weights: Vec<Weight> = estimated
-            .into_iter()
-            .map(|(steps, s)| {
+        let mut weights: Vec<Weight> = Vec::with_capacity(points.len() * n_models);
+        for (b, block) in points.chunks(1 << 16).enumerate() {
+            let estimated: Vec<(u64, Option<super::cost::Structure>)> = block
+                .par_iter()
+                .enumerate()
+                .flat_map_iter(|(i, p)| {
+                    let todo = !chunk_done[((b << 16) + i) / size];
+                    let scenario = todo.then(|| plan.setup(*p).scenario.ok()).flatten();
+                    (0..n_models)
+                        .map(|m| match &scenario {
+                            Some(s) => (
+                                plan.estimate_steps(s, &plan.models[m]).unwrap_or(0),
+                                super::cost::Structure::of(s, &plan.models[m]),
+                            ),
+                            None => (0, None),
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            weights.extend(estimated.into_iter().map(|(steps, s)| {
                 let next = seen.len() as u32;
                 Weight {
                     steps,
                     structure: s.map_or(0, |s| *seen.entry(s).or_insert(next)),
                 }
-            })
-            .collect();
+            }));
+        }
         (weights, seen.len().max(1))
     };
     let todo_items: usize = points
