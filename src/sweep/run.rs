@@ -114,6 +114,23 @@ pub fn item_from_run(
 /// The once-per-run notice that exact links leave the GPU.
 static EXACT_ON_CPU: std::sync::Once = std::sync::Once::new();
 
+/// The once-per-run notice that sensitive GPU runs are redone on the CPU.
+static RERUN_ON_CPU: std::sync::Once = std::sync::Once::new();
+
+/// Whether a GPU (f32) result must be redone on the CPU in f64 before it may decide a label.
+/// An open-loop arm that runs away or bends past the validity threshold is chaotic: there the
+/// f32 and f64 paths differ by up to 200 % on the same metric and one may cross the runaway
+/// bound while the other completes, whereas within validity they agree to 1e-3 points of
+/// err_pct (docs/performance.md). So the f32 kernel decides only runs that completed within
+/// validity, and the label of every point is the one the CPU reference would give it there.
+fn needs_f64(item: &ItemResult) -> bool {
+    match (&item.status, &item.metrics) {
+        (Status::Diverged { .. }, _) => true,
+        (Status::Completed, Some(m)) => m.beyond_validity,
+        _ => false,
+    }
+}
+
 /// Where the simulations of a sweep run.
 pub enum Engine<'a> {
     /// every item on the CPU path (f64, rayon)
@@ -199,6 +216,13 @@ fn run_items(
                 let (b, m) = items[index[k]];
                 let mut item = item_from_run(batch[b], m, Ok(r.to_model_run(&jobs[k])), each);
                 item.on_gpu = true;
+                if needs_f64(&item) {
+                    // left for the CPU below, which also counts its progress
+                    RERUN_ON_CPU.call_once(|| {
+                        eprintln!("note: GPU runs that diverged or bent beyond the model's validity are rerun on the CPU in f64 (f32 rounding would decide them)")
+                    });
+                    continue;
+                }
                 out[index[k]] = Some(item);
                 progress.advance(weight(items[index[k]]), each);
             }
