@@ -614,3 +614,77 @@ fn boundaries_are_curves_in_the_plane_with_the_domains_on_each_side() {
         assert!(has_svg_text(svg, "E [Pa], log"));
     }
 }
+
+/// Where the open-loop arm is chaotic (a heavy payload: it runs away or bends past the
+/// validity threshold), f32 and f64 disagree by more than any tolerance; the GPU path hands
+/// those runs to the CPU, so every label is the CPU's. The points are those of
+/// sweeps/payload.toml whose labels differed before (vm 2.7 and 2.83 at payload 0.4-0.6).
+#[test]
+fn gpu_sweep_labels_equal_the_cpu_where_the_arm_is_chaotic() {
+    if !gpu_or_skip() {
+        return;
+    }
+    let dir = scratch("sweep_gpu_chaotic");
+    let file = std::fs::read_to_string("sweeps/payload.toml").unwrap();
+    let head = &file[..file.find("\n[grid]").unwrap()];
+    let study = dir.join("p.toml");
+    std::fs::write(
+        &study,
+        format!("{head}\n[grid]\n\"trajectory.vm\" = [2.7, 2.8315789473684214]\n\"arm.payload_ratio\" = [0.1, 0.4, 0.5, 0.6]\n"),
+    )
+    .unwrap();
+    let run = |backend: &str| {
+        let out = dir.join(backend);
+        let o = sweep(&[
+            "run",
+            study.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            backend,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (cpu, gpu) = (run("cpu"), run("gpu"));
+    let (a, b) = (
+        read_rows(&cpu.join("domains.csv")),
+        read_rows(&gpu.join("domains.csv")),
+    );
+    assert_eq!(a.len(), 8);
+    for (c, g) in a.iter().zip(&b) {
+        for key in ["domain", "beyond_validity", "reason"] {
+            assert_eq!(c[key], g[key], "point {} {key}", c["point"]);
+        }
+    }
+    // The runs that went back to the CPU are the CPU's own rows, to the last digit; the
+    // others came from the GPU (some of each, or the test shows nothing).
+    let (a, b) = (
+        read_rows(&cpu.join("results.csv")),
+        read_rows(&gpu.join("results.csv")),
+    );
+    let sensitive = |r: &HashMap<String, String>| {
+        r["diverged"] == "true" || r.get("beyond_validity").is_some_and(|v| v == "true")
+    };
+    let mut redone = 0;
+    for (c, g) in a.iter().zip(&b) {
+        if sensitive(g) {
+            assert_eq!(c, g, "point {} {}", c["point"], c["model"]);
+            redone += 1;
+        }
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(gpu.join("manifest.json")).unwrap()).unwrap();
+    let on_gpu = manifest["rate_by_backend"]["gpu"]["simulations"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!(
+        redone > 0 && on_gpu > 0,
+        "redone {redone}, on the GPU {on_gpu}"
+    );
+    assert_eq!(
+        on_gpu as usize + redone,
+        a.len(),
+        "every other run is the GPU's"
+    );
+}
