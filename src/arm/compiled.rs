@@ -28,6 +28,7 @@
 //! [`Nonlinear::choose`] for the measured crossover.
 
 use super::chain::{Chain, LinkModel};
+use super::lanes::Lane;
 
 /// How a flexible link with foreshortening evaluates its cubic and quartic terms.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -89,10 +90,10 @@ fn w_range(row: &[f64]) -> (usize, usize) {
 
 /// One mass point for [`Nonlinear::Points`] (the beam's Gauss points and the tip mass).
 #[derive(Debug, Clone)]
-struct Pt {
-    dm: f64,
-    w_row: Vec<f64>,
-    s: Vec<f64>,
+struct Pt<L = f64> {
+    dm: L,
+    w_row: Vec<L>,
+    s: Vec<L>,
     /// `w_row` is zero outside `w_lo..w_hi`
     w_lo: usize,
     w_hi: usize,
@@ -102,95 +103,97 @@ struct Pt {
 
 /// One link's invariants and what the recursion to the next link needs.
 #[derive(Debug, Clone)]
-struct CLink {
+struct CLink<L = f64> {
     d: usize,
     e_off: usize,
     /// columns that move this link's frame: joints `0..=i` and the elastic coordinates before
     prev: Vec<usize>,
     nonlinear: Nonlinear,
     /// `int dm`, `int x dm`, `int x^2 dm` (tip mass included)
-    m: f64,
-    x1: f64,
-    x2: f64,
+    m: L,
+    x1: L,
+    x2: L,
     /// `int N dm`, `int x N dm` (d)
-    n1: Vec<f64>,
-    nx: Vec<f64>,
+    n1: Vec<L>,
+    nx: Vec<L>,
     /// `int N'N dm`, `int S dm`, `int x S dm` (d x d, row-major)
-    nn: Vec<f64>,
-    s1: Vec<f64>,
-    sx: Vec<f64>,
+    nn: Vec<L>,
+    s1: Vec<L>,
+    sx: Vec<L>,
     /// `T_abc = int N_a S_bc dm` (d^3) and `Q_abcd = int S_ab S_cd dm` (d^4), Tensor only
-    t3: Vec<f64>,
-    q4: Vec<f64>,
+    t3: Vec<L>,
+    q4: Vec<L>,
     /// Points only
-    pts: Vec<Pt>,
-    length: f64,
-    tip_w: Vec<f64>,
-    tip_s: Vec<f64>,
-    tip_slope: Vec<f64>,
-    hub_inertia: f64,
-    tip_inertia: f64,
+    pts: Vec<Pt<L>>,
+    length: L,
+    tip_w: Vec<L>,
+    tip_s: Vec<L>,
+    tip_slope: Vec<L>,
+    hub_inertia: L,
+    /// with a tip inertia in every lane or in none (a batch's structure)
+    tip_inertia: L,
 }
 
 /// The frame carried from one link to the next: origin acceleration, angle, angular rate.
-#[derive(Debug, Clone, Copy, Default)]
-struct Frame {
-    aox: f64,
-    aoy: f64,
-    phi: f64,
-    phid: f64,
+#[derive(Debug, Clone, Copy)]
+struct Frame<L> {
+    aox: L,
+    aoy: L,
+    phi: L,
+    phid: L,
 }
 
-/// A [`Chain`] compiled for fast evaluation of `M(x)` and the bias.
+/// A [`Chain`] compiled for fast evaluation of `M(x)` and the bias; at `L = F64x4`, four
+/// chains of one structure in lockstep ([`from_lanes`](CompiledChain::from_lanes)).
 #[derive(Debug, Clone)]
-pub struct CompiledChain {
-    links: Vec<CLink>,
+pub struct CompiledChain<L = f64> {
+    links: Vec<CLink<L>>,
     pub ndof: usize,
     pub n_joints: usize,
-    g: f64,
-    kf: Vec<f64>,
-    friction: Vec<f64>,
+    g: L,
+    kf: Vec<L>,
+    friction: Vec<L>,
     max_d: usize,
 }
 
 /// Scratch space of [`CompiledChain`], sized once so that a stage does not allocate.
 #[derive(Debug, Clone)]
-pub struct CompiledWorkspace {
-    jox: Vec<f64>,
-    joy: Vec<f64>,
-    a_phi: Vec<f64>,
-    gx: Vec<f64>,
-    gy: Vec<f64>,
+pub struct CompiledWorkspace<L = f64> {
+    jox: Vec<L>,
+    joy: Vec<L>,
+    a_phi: Vec<L>,
+    gx: Vec<L>,
+    gy: Vec<L>,
     // per link, `d` long (or d^2, d^3)
-    se: Vec<f64>,
-    sed: Vec<f64>,
-    sxe: Vec<f64>,
-    sxed: Vec<f64>,
-    nne: Vec<f64>,
-    nned: Vec<f64>,
-    vt: Vec<f64>,
-    uv: Vec<f64>,
-    wv: Vec<f64>,
-    un: Vec<f64>,
-    vv: Vec<f64>,
-    vjedved: Vec<f64>,
-    wdv: Vec<f64>,
-    njved: Vec<f64>,
-    qe: Vec<f64>,
-    qee: Vec<f64>,
-    v: Vec<f64>,
-    vd: Vec<f64>,
+    se: Vec<L>,
+    sed: Vec<L>,
+    sxe: Vec<L>,
+    sxed: Vec<L>,
+    nne: Vec<L>,
+    nned: Vec<L>,
+    vt: Vec<L>,
+    uv: Vec<L>,
+    wv: Vec<L>,
+    un: Vec<L>,
+    vv: Vec<L>,
+    vjedved: Vec<L>,
+    wdv: Vec<L>,
+    njved: Vec<L>,
+    qe: Vec<L>,
+    qee: Vec<L>,
+    v: Vec<L>,
+    vd: Vec<L>,
     /// inverse dynamics
-    m: Vec<f64>,
-    bias: Vec<f64>,
+    m: Vec<L>,
+    bias: Vec<L>,
 }
 
 /// The quantities of one link and one stage that are cubic or quartic in `e` (zero without
 /// foreshortening); names say the integrand, e.g. `uv_j = int u v_j dm` with `v = S e`.
-struct NonlinearTerms {
-    u2: f64,
-    uved: f64,
-    wedved: f64,
+struct NonlinearTerms<L> {
+    u2: L,
+    uved: L,
+    wedved: L,
 }
 
 impl CompiledChain {
@@ -235,10 +238,107 @@ impl CompiledChain {
         self.links.iter().map(|l| l.nonlinear).collect()
     }
 
-    pub fn workspace(&self) -> CompiledWorkspace {
+    /// Whether `self` and `c0` may be lanes of one batch: the same links, dimensions, forms,
+    /// zeros that the point form skips, and tip inertias (present in both or in neither).
+    pub fn same_structure(&self, c0: &CompiledChain) -> bool {
+        let c = self;
+        c.ndof == c0.ndof
+            && c.n_joints == c0.n_joints
+            && c.max_d == c0.max_d
+            && c.kf.len() == c0.kf.len()
+            && c.links.len() == c0.links.len()
+            && c.links.iter().zip(&c0.links).all(|(l, l0)| {
+                l.d == l0.d
+                    && l.e_off == l0.e_off
+                    && l.prev == l0.prev
+                    && l.nonlinear == l0.nonlinear
+                    && (l.tip_inertia > 0.0) == (l0.tip_inertia > 0.0)
+                    && l.tip_s.len() == l0.tip_s.len()
+                    && l.t3.len() == l0.t3.len()
+                    && l.pts.len() == l0.pts.len()
+                    && l.pts.iter().zip(&l0.pts).all(|(p, p0)| {
+                        (p.w_lo, p.w_hi, p.nz, p.w_row.len(), p.s.len())
+                            == (p0.w_lo, p0.w_hi, p0.nz, p0.w_row.len(), p0.s.len())
+                    })
+            })
+    }
+
+    /// Zip `lanes` (one chain per lane, `L::N` of them) into one chain of lanes; `None` when
+    /// they differ in structure (links, dimensions, forms, the zeros the point form skips,
+    /// which links carry a tip inertia), which lanes in lockstep must share.
+    pub fn from_lanes<L: Lane>(lanes: &[&CompiledChain]) -> Option<CompiledChain<L>> {
+        let c0 = *lanes.first()?;
+        if lanes.len() != L::N {
+            return None;
+        }
+        if !lanes.iter().all(|c| c.same_structure(c0)) {
+            return None;
+        }
+        let s = |f: &dyn Fn(&CompiledChain) -> f64| L::from_fn(|i| f(lanes[i]));
+        let v = |f: &dyn Fn(&CompiledChain) -> &Vec<f64>| -> Vec<L> {
+            (0..f(c0).len())
+                .map(|k| L::from_fn(|i| f(lanes[i])[k]))
+                .collect()
+        };
+        let links = (0..c0.links.len())
+            .map(|j| {
+                let l0 = &c0.links[j];
+                let ls = |f: &dyn Fn(&CLink) -> f64| s(&|c| f(&c.links[j]));
+                let lv = |f: &dyn Fn(&CLink) -> &Vec<f64>| v(&|c| f(&c.links[j]));
+                CLink {
+                    d: l0.d,
+                    e_off: l0.e_off,
+                    prev: l0.prev.clone(),
+                    nonlinear: l0.nonlinear,
+                    m: ls(&|l| l.m),
+                    x1: ls(&|l| l.x1),
+                    x2: ls(&|l| l.x2),
+                    n1: lv(&|l| &l.n1),
+                    nx: lv(&|l| &l.nx),
+                    nn: lv(&|l| &l.nn),
+                    s1: lv(&|l| &l.s1),
+                    sx: lv(&|l| &l.sx),
+                    t3: lv(&|l| &l.t3),
+                    q4: lv(&|l| &l.q4),
+                    pts: (0..l0.pts.len())
+                        .map(|k| {
+                            let p0 = &l0.pts[k];
+                            Pt {
+                                dm: ls(&|l| l.pts[k].dm),
+                                w_row: lv(&|l| &l.pts[k].w_row),
+                                s: lv(&|l| &l.pts[k].s),
+                                w_lo: p0.w_lo,
+                                w_hi: p0.w_hi,
+                                nz: p0.nz,
+                            }
+                        })
+                        .collect(),
+                    length: ls(&|l| l.length),
+                    tip_w: lv(&|l| &l.tip_w),
+                    tip_s: lv(&|l| &l.tip_s),
+                    tip_slope: lv(&|l| &l.tip_slope),
+                    hub_inertia: ls(&|l| l.hub_inertia),
+                    tip_inertia: ls(&|l| l.tip_inertia),
+                }
+            })
+            .collect();
+        Some(CompiledChain {
+            links,
+            ndof: c0.ndof,
+            n_joints: c0.n_joints,
+            g: s(&|c| c.g),
+            kf: v(&|c| &c.kf),
+            friction: v(&|c| &c.friction),
+            max_d: c0.max_d,
+        })
+    }
+}
+
+impl<L: Lane> CompiledChain<L> {
+    pub fn workspace(&self) -> CompiledWorkspace<L> {
         let n = self.ndof;
         let d = self.max_d.max(1);
-        let z = |k: usize| vec![0.0; k];
+        let z = |k: usize| vec![L::zero(); k];
         CompiledWorkspace {
             jox: z(n),
             joy: z(n),
@@ -270,21 +370,27 @@ impl CompiledChain {
 
     /// Mass matrix `M(x)` (column-major `ndof` square slice, both triangles overwritten) and
     /// bias at `(x, xd)`: the same quantities as the point form.
+    #[inline]
     pub fn mass_and_bias(
         &self,
-        x: &[f64],
-        xd: &[f64],
-        m: &mut [f64],
-        bias: &mut [f64],
-        ws: &mut CompiledWorkspace,
+        x: &[L],
+        xd: &[L],
+        m: &mut [L],
+        bias: &mut [L],
+        ws: &mut CompiledWorkspace<L>,
     ) {
         let ndof = self.ndof;
-        m[..ndof * ndof].fill(0.0);
-        bias[..ndof].fill(0.0);
-        ws.jox.fill(0.0);
-        ws.joy.fill(0.0);
-        ws.a_phi.fill(0.0);
-        let mut f = Frame::default();
+        m[..ndof * ndof].fill(L::zero());
+        bias[..ndof].fill(L::zero());
+        ws.jox.fill(L::zero());
+        ws.joy.fill(L::zero());
+        ws.a_phi.fill(L::zero());
+        let mut f = Frame {
+            aox: L::zero(),
+            aoy: L::zero(),
+            phi: L::zero(),
+            phid: L::zero(),
+        };
         for (i, l) in self.links.iter().enumerate() {
             // A constant `d` per arm of the match lets the compiler unroll every link loop.
             match l.d {
@@ -312,16 +418,18 @@ impl CompiledChain {
     fn link_stage(
         &self,
         i: usize,
-        l: &CLink,
+        l: &CLink<L>,
         d: usize,
-        x: &[f64],
-        xd: &[f64],
-        m: &mut [f64],
-        bias: &mut [f64],
-        ws: &mut CompiledWorkspace,
-        f: &mut Frame,
+        x: &[L],
+        xd: &[L],
+        m: &mut [L],
+        bias: &mut [L],
+        ws: &mut CompiledWorkspace<L>,
+        f: &mut Frame<L>,
     ) {
         let ndof = self.ndof;
+        let k = L::splat;
+        let zero = L::zero();
         let Frame {
             mut aox,
             mut aoy,
@@ -330,27 +438,27 @@ impl CompiledChain {
         } = *f;
         phi += x[i];
         phid += xd[i];
-        ws.a_phi[i] = 1.0;
+        ws.a_phi[i] = k(1.0);
         let (c, s) = (phi.cos(), phi.sin());
         let e = &x[l.e_off..l.e_off + d];
         let ed = &xd[l.e_off..l.e_off + d];
         // Origin Jacobian and acceleration in the link frame.
-        for &k in &l.prev {
-            ws.gx[k] = c * ws.jox[k] + s * ws.joy[k];
-            ws.gy[k] = -s * ws.jox[k] + c * ws.joy[k];
+        for &q in &l.prev {
+            ws.gx[q] = c * ws.jox[q] + s * ws.joy[q];
+            ws.gy[q] = -s * ws.jox[q] + c * ws.joy[q];
         }
         let (a0x, a0y) = (c * aox + s * (aoy + self.g), -s * aox + c * (aoy + self.g));
 
         // Quadratic terms from the invariants.
         let fs = l.nonlinear != Nonlinear::Off;
-        let mut w1 = 0.0;
-        let mut wd1 = 0.0;
+        let mut w1 = zero;
+        let mut wd1 = zero;
         for a in 0..d {
             w1 += l.n1[a] * e[a];
             wd1 += l.n1[a] * ed[a];
         }
         for a in 0..d {
-            let (mut nne, mut nned) = (0.0, 0.0);
+            let (mut nne, mut nned) = (zero, zero);
             for b in 0..d {
                 nne += l.nn[a * d + b] * e[b];
                 nned += l.nn[a * d + b] * ed[b];
@@ -360,7 +468,7 @@ impl CompiledChain {
         }
         if fs {
             for a in 0..d {
-                let (mut se, mut sed, mut sxe, mut sxed) = (0.0, 0.0, 0.0, 0.0);
+                let (mut se, mut sed, mut sxe, mut sxed) = (zero, zero, zero, zero);
                 for b in 0..d {
                     se += l.s1[a * d + b] * e[b];
                     sed += l.s1[a * d + b] * ed[b];
@@ -374,40 +482,40 @@ impl CompiledChain {
             }
         } else {
             for a in 0..d {
-                ws.se[a] = 0.0;
-                ws.sed[a] = 0.0;
-                ws.sxe[a] = 0.0;
-                ws.sxed[a] = 0.0;
+                ws.se[a] = zero;
+                ws.sed[a] = zero;
+                ws.sxe[a] = zero;
+                ws.sxed[a] = zero;
             }
         }
         let nl = match l.nonlinear {
             Nonlinear::Off => {
                 for a in 0..d {
-                    ws.uv[a] = 0.0;
-                    ws.wv[a] = 0.0;
-                    ws.un[a] = 0.0;
-                    ws.vjedved[a] = 0.0;
-                    ws.wdv[a] = 0.0;
-                    ws.njved[a] = 0.0;
+                    ws.uv[a] = zero;
+                    ws.wv[a] = zero;
+                    ws.un[a] = zero;
+                    ws.vjedved[a] = zero;
+                    ws.wdv[a] = zero;
+                    ws.njved[a] = zero;
                 }
-                ws.vv[..d * d].fill(0.0);
+                ws.vv[..d * d].fill(zero);
                 NonlinearTerms {
-                    u2: 0.0,
-                    uved: 0.0,
-                    wedved: 0.0,
+                    u2: zero,
+                    uved: zero,
+                    wedved: zero,
                 }
             }
             Nonlinear::Tensor => tensor_terms(l, d, e, ed, ws),
             Nonlinear::Points => point_terms(l, d, e, ed, ws),
         };
-        let dot = |a: &[f64], b: &[f64]| -> f64 {
-            let mut s = 0.0;
+        let dot = |a: &[L], b: &[L]| -> L {
+            let mut s = zero;
             for k in 0..d {
                 s += a[k] * b[k];
             }
             s
         };
-        let ubar = -0.5 * dot(e, &ws.se);
+        let ubar = k(-0.5) * dot(e, &ws.se);
         let (pbx, pby) = (l.x1 + ubar, w1);
         let ipp = l.x2 - dot(e, &ws.sxe) + nl.u2 + dot(e, &ws.nne) + l.hub_inertia;
         let (pdbx, pdby) = (-dot(e, &ws.sed), wd1);
@@ -415,28 +523,28 @@ impl CompiledChain {
         let p_pd = -dot(e, &ws.sxed) - nl.uved + dot(e, &ws.nned);
         let ep_pdd = nl.wedved;
         // F = int a_c dm in the link frame, H = int (E p).a_c dm.
-        let fx = l.m * a0x - phid * phid * pbx - 2.0 * phid * pdby + pddbx;
-        let fy = l.m * a0y - phid * phid * pby + 2.0 * phid * pdbx;
+        let fx = l.m * a0x - phid * phid * pbx - k(2.0) * phid * pdby + pddbx;
+        let fy = l.m * a0y - phid * phid * pby + k(2.0) * phid * pdbx;
         let (epx, epy) = (-pby, pbx);
-        let h = epx * a0x + epy * a0y + 2.0 * phid * p_pd + ep_pdd;
+        let h = epx * a0x + epy * a0y + k(2.0) * phid * p_pd + ep_pdd;
 
         // Rows and columns that move the frame.
-        for (ia, &k) in l.prev.iter().enumerate() {
-            let (gxk, gyk, ak) = (ws.gx[k], ws.gy[k], ws.a_phi[k]);
-            bias[k] += gxk * fx + gyk * fy + ak * h;
+        for (ia, &kk) in l.prev.iter().enumerate() {
+            let (gxk, gyk, ak) = (ws.gx[kk], ws.gy[kk], ws.a_phi[kk]);
+            bias[kk] += gxk * fx + gyk * fy + ak * h;
             let gpk = gxk * epx + gyk * epy;
             for &q in &l.prev[ia..] {
                 let (gxq, gyq, aq) = (ws.gx[q], ws.gy[q], ws.a_phi[q]);
                 let gpq = gxq * epx + gyq * epy;
                 let v = l.m * (gxk * gxq + gyk * gyq) + aq * gpk + ak * gpq + ak * aq * ipp;
-                // `prev` is ascending: (k, q) is in the upper triangle.
-                m[k + q * ndof] += v;
+                // `prev` is ascending: (kk, q) is in the upper triangle.
+                m[kk + q * ndof] += v;
             }
             for j in 0..d {
                 // int P_j dm = (-(S1 e)_j, N1_j); int (E p).P_j = wv + nx + un
                 let epp = nl_epp(l, ws, j);
                 let v = -gxk * ws.se[j] + gyk * l.n1[j] + ak * epp;
-                m[k + (l.e_off + j) * ndof] += v;
+                m[kk + (l.e_off + j) * ndof] += v;
             }
         }
         // The link's own elastic rows.
@@ -447,27 +555,27 @@ impl CompiledChain {
             let pepd = ws.wdv[a] - ws.njved[a];
             let ppdd = ws.vjedved[a];
             bias[row] +=
-                -ws.se[a] * a0x + l.n1[a] * a0y - phid * phid * pp + 2.0 * phid * pepd + ppdd;
+                -ws.se[a] * a0x + l.n1[a] * a0y - phid * phid * pp + k(2.0) * phid * pepd + ppdd;
             for b in a..d {
                 m[row + (l.e_off + b) * ndof] += l.nn[a * d + b] + ws.vv[a * d + b];
             }
         }
 
         // The tip: origin of the next link.
-        let (mut ut, mut wt, mut wdt, mut udt, mut uddt) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut ut, mut wt, mut wdt, mut udt, mut uddt) = (zero, zero, zero, zero, zero);
         for a in 0..d {
             wt += l.tip_w[a] * e[a];
             wdt += l.tip_w[a] * ed[a];
         }
         if fs {
             for a in 0..d {
-                let (mut r, mut rd) = (0.0, 0.0);
+                let (mut r, mut rd) = (zero, zero);
                 for b in 0..d {
                     r += l.tip_s[a * d + b] * e[b];
                     rd += l.tip_s[a * d + b] * ed[b];
                 }
                 ws.vt[a] = r;
-                ut -= 0.5 * e[a] * r;
+                ut -= k(0.5) * e[a] * r;
                 udt -= r * ed[a];
                 uddt -= ed[a] * rd;
             }
@@ -475,20 +583,20 @@ impl CompiledChain {
         let (px, py) = (l.length + ut, wt);
         let (rpx, rpy) = (c * px - s * py, s * px + c * py);
         let (rpdx, rpdy) = (c * udt - s * wdt, s * udt + c * wdt);
-        for &k in &l.prev {
-            ws.jox[k] -= rpy * ws.a_phi[k];
-            ws.joy[k] += rpx * ws.a_phi[k];
+        for &q in &l.prev {
+            ws.jox[q] -= rpy * ws.a_phi[q];
+            ws.joy[q] += rpx * ws.a_phi[q];
         }
         for a in 0..d {
-            let dpx = if fs { -ws.vt[a] } else { 0.0 };
+            let dpx = if fs { -ws.vt[a] } else { zero };
             let dpy = l.tip_w[a];
             ws.jox[l.e_off + a] = c * dpx - s * dpy;
             ws.joy[l.e_off + a] = s * dpx + c * dpy;
         }
-        aox += -phid * phid * rpx - 2.0 * phid * rpdy + c * uddt;
-        aoy += -phid * phid * rpy + 2.0 * phid * rpdx + s * uddt;
+        aox += -phid * phid * rpx - k(2.0) * phid * rpdy + c * uddt;
+        aoy += -phid * phid * rpy + k(2.0) * phid * rpdx + s * uddt;
         if d > 0 {
-            let (mut slope, mut sloped) = (0.0, 0.0);
+            let (mut slope, mut sloped) = (zero, zero);
             for a in 0..d {
                 slope += l.tip_slope[a] * e[a];
                 sloped += l.tip_slope[a] * ed[a];
@@ -497,16 +605,17 @@ impl CompiledChain {
             phi += slope;
             phid += sloped;
         }
-        if l.tip_inertia > 0.0 {
+        // Every lane has a tip inertia or none ([`CompiledChain::from_lanes`]).
+        if l.tip_inertia.lane(0) > 0.0 {
             let ji = l.tip_inertia;
             let own = l.e_off..l.e_off + d;
-            for (ia, &k) in l.prev.iter().enumerate() {
-                let va = ji * ws.a_phi[k];
+            for (ia, &kk) in l.prev.iter().enumerate() {
+                let va = ji * ws.a_phi[kk];
                 for &q in &l.prev[ia..] {
-                    m[k + q * ndof] += va * ws.a_phi[q];
+                    m[kk + q * ndof] += va * ws.a_phi[q];
                 }
                 for q in own.clone() {
-                    m[k + q * ndof] += va * ws.a_phi[q];
+                    m[kk + q * ndof] += va * ws.a_phi[q];
                 }
             }
             for a in own.clone() {
@@ -525,13 +634,14 @@ impl CompiledChain {
     }
 
     /// Rigid inverse dynamics `tau = M(q) qdd + bias + k_f q + b qd` (all-rigid chains).
+    #[inline]
     pub fn inverse_dynamics(
         &self,
-        q: &[f64],
-        qd: &[f64],
-        qdd: &[f64],
-        tau: &mut [f64],
-        ws: &mut CompiledWorkspace,
+        q: &[L],
+        qd: &[L],
+        qdd: &[L],
+        tau: &mut [L],
+        ws: &mut CompiledWorkspace<L>,
     ) {
         debug_assert_eq!(self.ndof, self.n_joints);
         let mut m = std::mem::take(&mut ws.m);
@@ -551,55 +661,58 @@ impl CompiledChain {
 }
 
 /// `int (E p).P_j dm = int w v_j + x N_j + u N_j dm`.
-fn nl_epp(l: &CLink, ws: &CompiledWorkspace, j: usize) -> f64 {
+#[inline(always)]
+fn nl_epp<L: Lane>(l: &CLink<L>, ws: &CompiledWorkspace<L>, j: usize) -> L {
     ws.wv[j] + l.nx[j] + ws.un[j]
 }
 
 /// Cubic and quartic terms by contracting `T` and `Q` (d^4 + a few d^3 per stage).
 #[inline(always)]
-fn tensor_terms(
-    l: &CLink,
+fn tensor_terms<L: Lane>(
+    l: &CLink<L>,
     d: usize,
-    e: &[f64],
-    ed: &[f64],
-    ws: &mut CompiledWorkspace,
-) -> NonlinearTerms {
+    e: &[L],
+    ed: &[L],
+    ws: &mut CompiledWorkspace<L>,
+) -> NonlinearTerms<L> {
     let (d2, d3) = (d * d, d * d * d);
+    let zero = L::zero();
+    let k = L::splat;
     let q = &l.q4;
     let t = &l.t3;
     // qe[a,b,c] = sum_k Q_abck e_k
     for abc in 0..d3 {
-        let mut r = 0.0;
-        for k in 0..d {
-            r += q[abc * d + k] * e[k];
+        let mut r = zero;
+        for kk in 0..d {
+            r += q[abc * d + kk] * e[kk];
         }
         ws.qe[abc] = r;
     }
     // qee[a,b] = sum_c qe[a,b,c] e_c = sum_cd Q_abcd e_c e_d
     for ab in 0..d2 {
-        let mut r = 0.0;
+        let mut r = zero;
         for c in 0..d {
             r += ws.qe[ab * d + c] * e[c];
         }
         ws.qee[ab] = r;
     }
-    let (mut u2, mut uved) = (0.0, 0.0);
+    let (mut u2, mut uved) = (zero, zero);
     for a in 0..d {
-        let mut r = 0.0;
-        let mut rd = 0.0;
+        let mut r = zero;
+        let mut rd = zero;
         for b in 0..d {
             r += ws.qee[a * d + b] * e[b];
             rd += ws.qee[a * d + b] * ed[b];
         }
         // Q_abcd = Q_cdab: sum_ab Q_jdab e_a e_b = qee[j, d]
-        ws.uv[a] = -0.5 * r;
-        u2 += 0.25 * e[a] * r;
-        uved -= 0.5 * e[a] * rd;
+        ws.uv[a] = k(-0.5) * r;
+        u2 += k(0.25) * e[a] * r;
+        uved -= k(0.5) * e[a] * rd;
     }
     for i in 0..d {
         for j in 0..d {
             // vv_ij = sum_bd Q_ibjd e_b e_d = sum_b qe[i,b,j] e_b
-            let mut r = 0.0;
+            let mut r = zero;
             for b in 0..d {
                 r += ws.qe[(i * d + b) * d + j] * e[b];
             }
@@ -608,9 +721,9 @@ fn tensor_terms(
     }
     for j in 0..d {
         // vjedved_j = sum_bcd Q_jbcd e_b ed_c ed_d = sum_cd qe[c,d,j] ed_c ed_d
-        let mut r = 0.0;
+        let mut r = zero;
         for c in 0..d {
-            let mut rc = 0.0;
+            let mut rc = zero;
             for dd in 0..d {
                 rc += ws.qe[(c * d + dd) * d + j] * ed[dd];
             }
@@ -620,14 +733,14 @@ fn tensor_terms(
     }
     // T_abc = int N_a S_bc: wv_j = T(e, j, e), un_j = -1/2 T(j, e, e), wedved = T(e, ed, ed),
     // wdv_j = T(ed, j, e), njved_j = T(j, e, ed).
-    let mut wedved = 0.0;
+    let mut wedved = zero;
     for j in 0..d {
-        ws.wv[j] = 0.0;
-        ws.wdv[j] = 0.0;
+        ws.wv[j] = zero;
+        ws.wdv[j] = zero;
     }
     for a in 0..d {
         for b in 0..d {
-            let (mut te, mut ted) = (0.0, 0.0);
+            let (mut te, mut ted) = (zero, zero);
             for c in 0..d {
                 let tv = t[(a * d + b) * d + c];
                 te += tv * e[c];
@@ -640,9 +753,9 @@ fn tensor_terms(
         }
     }
     for j in 0..d {
-        let (mut un, mut nj) = (0.0, 0.0);
+        let (mut un, mut nj) = (zero, zero);
         for b in 0..d {
-            let (mut te, mut ted) = (0.0, 0.0);
+            let (mut te, mut ted) = (zero, zero);
             for c in 0..d {
                 let tv = t[(j * d + b) * d + c];
                 te += tv * e[c];
@@ -651,7 +764,7 @@ fn tensor_terms(
             un += e[b] * te;
             nj += e[b] * ted;
         }
-        ws.un[j] = -0.5 * un;
+        ws.un[j] = k(-0.5) * un;
         ws.njved[j] = nj;
     }
     NonlinearTerms { u2, uved, wedved }
@@ -659,41 +772,43 @@ fn tensor_terms(
 
 /// Cubic and quartic terms point by point, in the link's own coordinates.
 #[inline(always)]
-fn point_terms(
-    l: &CLink,
+fn point_terms<L: Lane>(
+    l: &CLink<L>,
     d: usize,
-    e: &[f64],
-    ed: &[f64],
-    ws: &mut CompiledWorkspace,
-) -> NonlinearTerms {
+    e: &[L],
+    ed: &[L],
+    ws: &mut CompiledWorkspace<L>,
+) -> NonlinearTerms<L> {
+    let zero = L::zero();
+    let k = L::splat;
     for a in 0..d {
-        ws.uv[a] = 0.0;
-        ws.wv[a] = 0.0;
-        ws.un[a] = 0.0;
-        ws.vjedved[a] = 0.0;
-        ws.wdv[a] = 0.0;
-        ws.njved[a] = 0.0;
+        ws.uv[a] = zero;
+        ws.wv[a] = zero;
+        ws.un[a] = zero;
+        ws.vjedved[a] = zero;
+        ws.wdv[a] = zero;
+        ws.njved[a] = zero;
     }
-    ws.vv[..d * d].fill(0.0);
-    let (mut u2, mut uved, mut wedved) = (0.0, 0.0, 0.0);
+    ws.vv[..d * d].fill(zero);
+    let (mut u2, mut uved, mut wedved) = (zero, zero, zero);
     for p in &l.pts {
         // In nodal coordinates S(x) is zero outside its leading `nz` block and N(x) outside
         // one element's dofs: skipping exact zeros changes no sum.
         let nz = p.nz;
-        let (mut w, mut wd, mut u, mut ved, mut edvd) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut w, mut wd, mut u, mut ved, mut edvd) = (zero, zero, zero, zero, zero);
         for a in p.w_lo..p.w_hi {
             w += p.w_row[a] * e[a];
             wd += p.w_row[a] * ed[a];
         }
         for a in 0..nz {
-            let (mut r, mut rd) = (0.0, 0.0);
+            let (mut r, mut rd) = (zero, zero);
             for b in 0..nz {
                 r += p.s[a * d + b] * e[b];
                 rd += p.s[a * d + b] * ed[b];
             }
             ws.v[a] = r;
             ws.vd[a] = rd;
-            u -= 0.5 * e[a] * r;
+            u -= k(0.5) * e[a] * r;
             ved += r * ed[a];
             edvd += ed[a] * rd;
         }

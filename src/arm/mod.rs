@@ -4,6 +4,7 @@
 pub mod beam;
 pub mod chain;
 pub mod compiled;
+pub mod lanes;
 pub mod modes;
 pub mod spin;
 
