@@ -363,7 +363,8 @@ fn prev_float(x: f64) -> f64 {
 }
 
 /// Time for the c = 1 stages of a step ending at `t_next`: just below it when it is a stop (left limit; module docs).
-fn end_stage_time(t_next: f64, ends_on_stop: bool) -> f64 {
+/// Public: the batched lanes of `simulate` step the very same grid.
+pub fn end_stage_time(t_next: f64, ends_on_stop: bool) -> f64 {
     if ends_on_stop {
         prev_float(t_next)
     } else {

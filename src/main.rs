@@ -471,6 +471,10 @@ struct RunArgs {
     /// points per durable chunk (the unit of resume); default ~256 simulations (CPU), ~4096 (GPU)
     #[arg(long, hide = true)]
     chunk_points: Option<usize>,
+    /// CPU: run every simulation on its own, not 4 points of one structure in SIMD lanes (the
+    /// results are the same bit for bit; this is for timing and checking)
+    #[arg(long)]
+    no_batch: bool,
     /// where to simulate: auto (a hardware GPU if any, else CPU), gpu (any adapter), cpu
     #[arg(long, value_enum, default_value = "auto")]
     backend: Backend,
@@ -577,6 +581,7 @@ fn run_sweep(a: RunArgs) -> Result<(), Failure> {
                 Engine::Gpu { .. } => (4096 / plan.models.len().max(1)).max(1),
                 Engine::Cpu => RunOptions::default_chunk_points(plan.models.len()),
             }),
+            batch: !a.no_batch,
             progress: if std::io::stderr().is_terminal() {
                 flexsweep::sweep::run::Progress::Bar
             } else {
@@ -661,7 +666,7 @@ fn run_bench(
     file: &std::path::Path,
 ) -> Result<(), Failure> {
     use flexsweep::backend::{
-        bench_cases, bench_cpu_form, bench_default_points, bench_gpu, bench_grid,
+        bench_cases, bench_cpu_form, bench_cpu_lanes, bench_default_points, bench_gpu, bench_grid,
     };
     use flexsweep::simulate::RhsForm;
     let gpu = if backend == Backend::Cpu {
@@ -678,10 +683,10 @@ fn run_bench(
         .into_iter()
         .filter(|(name, _)| case.is_none_or(|c| name.contains(c)))
         .collect();
-    // One measurement per row: on the smallest grid 1 thread (point form and compiled) and all
-    // threads with the point form; on every grid all threads compiled and the GPU.
+    // One measurement per row: on the smallest grid 1 thread (point form, compiled, batched) and
+    // all threads with the point form; on every grid all threads compiled, batched and the GPU.
     let per_case =
-        points.len().max(1) * (1 + usize::from(gpu.is_some())) + 1 + 2 * usize::from(threads > 1);
+        points.len().max(1) * (2 + usize::from(gpu.is_some())) + 1 + 3 * usize::from(threads > 1);
     let progress = BenchProgress::new(cases.len() * per_case);
     for (name, sets) in cases {
         let mut sets = sets;
@@ -700,31 +705,38 @@ fn run_bench(
             let grid = bench_grid(&base, *n).map_err(Failure::input)?;
             // One thread and the point form only on the smallest grid: they are the per-core
             // baseline and today's scalar path beside the compiled one.
-            let mut plan: Vec<(usize, Option<RhsForm>)> = vec![];
+            // (threads, form, batched in SIMD lanes)
+            let mut plan: Vec<(usize, Option<RhsForm>, bool)> = vec![];
             if k == 0 {
                 if threads > 1 {
-                    plan.push((1, Some(RhsForm::Points)));
-                    plan.push((1, Some(RhsForm::Compiled)));
+                    plan.push((1, Some(RhsForm::Points), false));
+                    plan.push((1, Some(RhsForm::Compiled), false));
+                    plan.push((1, Some(RhsForm::Compiled), true));
                 }
-                plan.push((threads, Some(RhsForm::Points)));
+                plan.push((threads, Some(RhsForm::Points), false));
             }
-            plan.push((threads, Some(RhsForm::Compiled)));
+            plan.push((threads, Some(RhsForm::Compiled), false));
+            plan.push((threads, Some(RhsForm::Compiled), true));
             if gpu.is_some() {
-                plan.push((0, None));
+                plan.push((0, None, false));
             }
             let mut cpu_all: Option<f64> = None;
-            for (t, form) in plan {
+            for (t, form, lanes) in plan {
                 let what = match form {
+                    Some(f) if lanes => format!("cpu {t} thread(s), {f:?}, batched"),
                     Some(f) => format!("cpu {t} thread(s), {f:?}"),
                     None => "gpu".to_string(),
                 };
                 progress.start(&format!("{what}, {name}, {n} points"));
                 let r = match (form, &gpu) {
+                    (Some(_), _) if lanes => {
+                        bench_cpu_lanes(&grid, "FF", t).map_err(Failure::runtime)?
+                    }
                     (Some(f), _) => bench_cpu_form(&grid, "FF", t, f).map_err(Failure::runtime)?,
                     (None, Some(ctx)) => bench_gpu(ctx, &grid, "FF").map_err(Failure::runtime)?,
                     (None, None) => continue,
                 };
-                if form == Some(RhsForm::Compiled) && t == threads {
+                if form == Some(RhsForm::Compiled) && t == threads && !lanes {
                     cpu_all = Some(r.steps_per_s);
                 }
                 let ratio = match (form, cpu_all) {

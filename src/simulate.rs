@@ -1,6 +1,7 @@
 //! One simulation of one model of a scenario: actuation mode, initial state, step choice,
 //! sampling, metrics. It ties the arm to an integrator and knows nothing of sweeps or backends.
 
+use crate::arm::lanes::{F64x4, Lane};
 use crate::arm::{modes, ArmParams, Chain, CompiledChain, CompiledWorkspace, Workspace};
 use crate::config::{self, Config};
 use crate::integrate::{integrate, Control, Method, OdeSystem, RhsError};
@@ -882,4 +883,683 @@ pub fn domain_of(
         metric,
         eps,
     ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Batched lanes: several simulations of one structure advanced in lockstep
+
+/// Simulations per batch of [`simulate_lanes`]: one [`F64x4`](crate::arm::lanes::F64x4).
+pub const LANES: usize = 4;
+
+/// What lanes in lockstep must share beyond the model's structure (which
+/// [`CompiledChain::from_lanes`] checks): the step grid and the kind of actuation. Points with
+/// equal keys can usually run as lanes of one batch; [`simulate_lanes`] checks the rest.
+pub fn lane_key(scenario: &Scenario, model: &str) -> Option<String> {
+    let dt = match scenario.integrator {
+        Integrator::Rk4(StepSize::Fixed(dt)) => dt,
+        // the step depends on each point's highest frequency
+        Integrator::Rk4(StepSize::Auto { .. }) | Integrator::Dopri5 { .. } => return None,
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    // A tip mass or inertia adds a mass point or a term: part of the structure.
+    let shape: Vec<(usize, Option<usize>, bool, bool)> = (0..scenario.arm.links.len())
+        .map(|i| {
+            let (l, (m, j)) = (&scenario.arm.links[i], scenario.arm.tip_load(i));
+            (l.elements, l.modes, m > 0.0, j > 0.0)
+        })
+        .collect();
+    Some(format!(
+        "{model}|{:?}|{}|{:?}|{:?}|{:?}|{}|{:?}|{:?}",
+        shape,
+        scenario.arm.foreshortening,
+        dt.min(scenario.sample_dt).to_bits(),
+        bits(&scenario.stops()),
+        bits(&scenario.trajectory.kinks()),
+        scenario.t_end.to_bits(),
+        scenario.max_steps,
+        std::mem::discriminant(&scenario.actuation),
+    ))
+}
+
+/// `model` of every scenario of `points`, metrics only: each result is what
+/// [`Scenario::simulate`]`(model, false)` gives for its point (tests/batched.rs holds them
+/// equal). Points that share a structure and step grid run [`LANES`] at a time in lockstep
+/// (one lane per point, padded by repeating a point); the others, and any lane that fails
+/// (diverges, or its mass matrix is not positive definite), run the scalar path on their own.
+pub fn simulate_lanes(points: &[&Scenario], model: &str) -> Vec<LaneRun> {
+    let mut out: Vec<Option<Result<ModelRun, SimError>>> =
+        (0..points.len()).map(|_| None).collect();
+    let preps: Vec<Option<LanePrep>> = points.iter().map(|s| LanePrep::new(s, model)).collect();
+    // Lanes of one batch: same key, same step and grid (checked on the prepared values).
+    let mut groups: Vec<Vec<usize>> = vec![];
+    for (i, p) in preps.iter().enumerate() {
+        let Some(p) = p else { continue };
+        match groups.iter_mut().find(|g| {
+            let q = preps[g[0]].as_ref().expect("grouped points are prepared");
+            g.len() < LANES
+                && q.key == p.key
+                && q.dt.to_bits() == p.dt.to_bits()
+                && p.compiled.same_structure(&q.compiled)
+                && p.compiled_rigid.same_structure(&q.compiled_rigid)
+        }) {
+            Some(g) => g.push(i),
+            None => groups.push(vec![i]),
+        }
+    }
+    for g in groups.into_iter().filter(|g| g.len() > 1) {
+        let mut lanes: Vec<usize> = g.clone();
+        while lanes.len() < LANES {
+            lanes.push(*g.last().expect("non-empty"));
+        }
+        let prep: Vec<&LanePrep> = lanes
+            .iter()
+            .map(|&i| preps[i].as_ref().expect("prepared"))
+            .collect();
+        let runs = run_lanes::<F64x4>(&prep, points[lanes[0]], model);
+        if let Some(runs) = runs {
+            for (k, run) in runs.into_iter().enumerate().take(g.len()) {
+                // a lane that failed reruns alone: its outcome is the scalar path's
+                if let Some(run) = run {
+                    out[g[k]] = Some(Ok(run));
+                }
+            }
+        }
+    }
+    out.into_iter()
+        .zip(points)
+        .map(|(r, s)| match r {
+            Some(run) => LaneRun {
+                run,
+                in_lanes: true,
+            },
+            None => LaneRun {
+                run: s.simulate(model, false),
+                in_lanes: false,
+            },
+        })
+        .collect()
+}
+
+/// One result of [`simulate_lanes`].
+#[derive(Debug)]
+pub struct LaneRun {
+    pub run: Result<ModelRun, SimError>,
+    /// whether it ran as a lane of a batch (else alone, on the scalar path)
+    pub in_lanes: bool,
+}
+
+/// One point of a batch before its run: the same set-up as
+/// [`Scenario::simulate_chain_form`].
+struct LanePrep {
+    key: String,
+    flexible: Vec<bool>,
+    chain: Chain,
+    rigid: Chain,
+    compiled: CompiledChain,
+    compiled_rigid: CompiledChain,
+    x0: Vec<f64>,
+    dt: f64,
+    omega_max: f64,
+    rest: [f64; 2],
+    scenario: Scenario,
+}
+
+impl LanePrep {
+    /// None where the point takes the scalar path (its own error or outcome included).
+    fn new(s: &Scenario, model: &str) -> Option<LanePrep> {
+        let key = lane_key(s, model)?;
+        let flexible = parse_model(model, s.arm.links.len()).ok()?;
+        let chain = Chain::new(&s.arm, &flexible);
+        let rigid = Chain::new(&s.arm, &vec![false; flexible.len()]);
+        let x0 = s.initial_coordinates(&chain).ok()?;
+        let (dt, omega_max) = s.step_for(&chain, &x0);
+        let x_rest = static_state(&chain, s.trajectory.q_end()).ok()?;
+        let rest = chain.tip_and_deflections(&x_rest, &mut vec![0.0; chain.n_joints]);
+        let grid = crate::integrate::stop_grid(0.0, s.t_end, &s.stops());
+        let sane = dt.is_finite() && dt > 0.0 && s.t_end.is_finite() && grid.len() >= 2;
+        if !sane || x0.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        Some(LanePrep {
+            key,
+            flexible,
+            compiled: CompiledChain::new(&chain),
+            compiled_rigid: CompiledChain::new(&rigid),
+            chain,
+            rigid,
+            x0,
+            dt,
+            omega_max,
+            rest: [rest.x, rest.y],
+            scenario: s.clone(),
+        })
+    }
+
+    fn accumulator(&self) -> MetricsAccumulator {
+        let s = &self.scenario;
+        MetricsAccumulator::new(
+            s.trajectory.q_start(),
+            s.trajectory.q_end(),
+            s.trajectory.t_f().min(s.t_end),
+            s.t_end,
+            s.settle_band,
+            LinkLimits {
+                yield_strength: self.chain.links.iter().map(|l| l.yield_strength).collect(),
+                lengths: self.chain.links.iter().map(|l| l.length).collect(),
+                validity_ratio: s.validity_ratio,
+            },
+            self.rest,
+        )
+    }
+}
+
+/// Joint springs, friction and elastic forces of lanes: [`Chain::applied_forces`] over `L`.
+struct LaneForces<L> {
+    kf: Vec<L>,
+    friction: Vec<L>,
+    /// per link: offset, dimension, stiffness (row-major), stiffness-proportional damping
+    links: Vec<(usize, usize, Vec<L>, L)>,
+}
+
+impl<L: Lane> LaneForces<L> {
+    fn new(chains: &[&Chain]) -> Self {
+        let c0 = chains[0];
+        let s = |f: &dyn Fn(&Chain) -> f64| L::from_fn(|i| f(chains[i]));
+        LaneForces {
+            kf: (0..c0.n_joints).map(|j| s(&|c| c.kf[j])).collect(),
+            friction: (0..c0.n_joints).map(|j| s(&|c| c.friction[j])).collect(),
+            links: (0..c0.links.len())
+                .map(|i| {
+                    let l0 = &c0.links[i];
+                    let d = l0.dim;
+                    let k = (0..d * d)
+                        .map(|ab| s(&|c| c.links[i].stiffness[(ab / d, ab % d)]))
+                        .collect();
+                    (l0.e_off, d, k, s(&|c| c.links[i].damping_beta))
+                })
+                .collect(),
+        }
+    }
+
+    #[inline(always)]
+    fn applied(&self, x: &[L], xd: &[L], tau: &[L], out: &mut [L]) {
+        for j in 0..self.kf.len() {
+            out[j] = tau[j] - self.kf[j] * x[j] - self.friction[j] * xd[j];
+        }
+        for (o, d, k, beta) in &self.links {
+            let (o, d) = (*o, *d);
+            for a in 0..d {
+                let mut f = L::zero();
+                for b in 0..d {
+                    f += k[a * d + b] * (x[o + b] + *beta * xd[o + b]);
+                }
+                out[o + a] = -f;
+            }
+        }
+    }
+}
+
+/// [`cholesky_solve`] over lanes: the same operations lane by lane; a lane whose pivot is not
+/// positive (or not finite) is marked in `failed` and goes on with meaningless numbers.
+#[inline(always)]
+fn cholesky_lanes<L: Lane>(a: &mut [L], n: usize, b: &mut [L], failed: &mut [bool]) {
+    let (a, b) = (&mut a[..n * n], &mut b[..n]);
+    for j in 0..n {
+        let mut d = a[j + j * n];
+        for k in 0..j {
+            d -= a[j + k * n] * a[j + k * n];
+        }
+        for (i, f) in failed.iter_mut().enumerate() {
+            let di = d.lane(i);
+            if di <= 0.0 || !di.is_finite() {
+                *f = true;
+            }
+        }
+        let d = d.sqrt();
+        a[j + j * n] = d;
+        for i in (j + 1)..n {
+            let mut s = a[i + j * n];
+            for k in 0..j {
+                s -= a[i + k * n] * a[j + k * n];
+            }
+            a[i + j * n] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i + k * n] * b[k];
+        }
+        b[i] = s / a[i + i * n];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= a[k + i * n] * b[k];
+        }
+        b[i] = s / a[i + i * n];
+    }
+}
+
+/// The arm's right-hand side over lanes: [`ArmOde`] with the compiled form, line for line.
+struct LaneOde<'a, L: Lane> {
+    chain: CompiledChain<L>,
+    rigid: CompiledChain<L>,
+    cws: CompiledWorkspace<L>,
+    rws: CompiledWorkspace<L>,
+    forces_of: LaneForces<L>,
+    trajs: Vec<&'a Trajectory>,
+    prescribed: bool,
+    pd: Option<(Vec<L>, Vec<L>)>,
+    n: usize,
+    nq: usize,
+    m: Vec<L>,
+    mee: Vec<L>,
+    bias: Vec<L>,
+    forces: Vec<L>,
+    x: Vec<L>,
+    xd: Vec<L>,
+    xdd: Vec<L>,
+    q_ref: Vec<L>,
+    qd_ref: Vec<L>,
+    qdd_ref: Vec<L>,
+    tau: Vec<L>,
+    /// one lane's reference, lane-major (`L::N x nq` each)
+    rq: Vec<f64>,
+    rqd: Vec<f64>,
+    rqdd: Vec<f64>,
+    piece_at: f64,
+    /// lanes whose mass matrix was not positive definite
+    failed: Vec<bool>,
+}
+
+impl<L: Lane> LaneOde<'_, L> {
+    fn dim(&self) -> usize {
+        if self.prescribed {
+            2 * (self.n - self.nq)
+        } else {
+            2 * self.n
+        }
+    }
+
+    #[inline(always)]
+    fn reference(&mut self, t: f64) {
+        let nq = self.nq;
+        for (i, traj) in self.trajs.iter().enumerate() {
+            let r = i * nq..(i + 1) * nq;
+            traj.eval_on_piece(
+                t,
+                self.piece_at,
+                &mut self.rq[r.clone()],
+                &mut self.rqd[r.clone()],
+                &mut self.rqdd[r],
+            );
+        }
+        for j in 0..nq {
+            self.q_ref[j] = L::from_fn(|i| self.rq[i * nq + j]);
+            self.qd_ref[j] = L::from_fn(|i| self.rqd[i * nq + j]);
+            self.qdd_ref[j] = L::from_fn(|i| self.rqdd[i * nq + j]);
+        }
+        self.rigid.inverse_dynamics(
+            &self.q_ref,
+            &self.qd_ref,
+            &self.qdd_ref,
+            &mut self.tau,
+            &mut self.rws,
+        );
+    }
+
+    #[inline(always)]
+    fn state_and_torque(&mut self, t: f64, y: &[L]) {
+        self.reference(t);
+        let (n, nq) = (self.n, self.nq);
+        if self.prescribed {
+            let ne = n - nq;
+            self.x[..nq].copy_from_slice(&self.q_ref);
+            self.xd[..nq].copy_from_slice(&self.qd_ref);
+            self.x[nq..].copy_from_slice(&y[..ne]);
+            self.xd[nq..].copy_from_slice(&y[ne..]);
+        } else {
+            self.x.copy_from_slice(&y[..n]);
+            self.xd.copy_from_slice(&y[n..]);
+            if let Some((kp, kd)) = &self.pd {
+                for j in 0..nq {
+                    self.tau[j] +=
+                        kp[j] * (self.q_ref[j] - self.x[j]) + kd[j] * (self.qd_ref[j] - self.xd[j]);
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn evaluate(&mut self, t: f64, y: &[L]) {
+        self.state_and_torque(t, y);
+        let (n, nq) = (self.n, self.nq);
+        self.chain.mass_and_bias(
+            &self.x,
+            &self.xd,
+            &mut self.m,
+            &mut self.bias,
+            &mut self.cws,
+        );
+        let zero = [L::zero(); 4];
+        let tau_applied: &[L] = if self.prescribed {
+            &zero[..nq]
+        } else {
+            &self.tau
+        };
+        self.forces_of
+            .applied(&self.x, &self.xd, tau_applied, &mut self.forces);
+        for a in 0..n {
+            self.forces[a] -= self.bias[a];
+        }
+        if self.prescribed {
+            let ne = n - nq;
+            for b in 0..ne {
+                for a in 0..ne {
+                    self.mee[a + b * ne] = self.m[(nq + a) + (nq + b) * n];
+                }
+            }
+            for a in 0..ne {
+                let mut r = self.forces[nq + a];
+                for j in 0..nq {
+                    r -= self.m[(nq + a) + j * n] * self.qdd_ref[j];
+                }
+                self.xdd[nq + a] = r;
+            }
+            cholesky_lanes(&mut self.mee, ne, &mut self.xdd[nq..], &mut self.failed);
+            self.xdd[..nq].copy_from_slice(&self.qdd_ref);
+            for j in 0..nq {
+                let mut t = -self.forces[j];
+                for b in 0..n {
+                    t += self.m[j + b * n] * self.xdd[b];
+                }
+                self.tau[j] = t;
+            }
+        } else {
+            self.xdd.copy_from_slice(&self.forces);
+            cholesky_lanes(&mut self.m, n, &mut self.xdd, &mut self.failed);
+        }
+    }
+
+    #[inline(always)]
+    fn rhs(&mut self, t: f64, y: &[L], dydt: &mut [L]) {
+        self.evaluate(t, y);
+        let (n, nq) = (self.n, self.nq);
+        if self.prescribed {
+            let ne = n - nq;
+            dydt[..ne].copy_from_slice(&y[ne..]);
+            dydt[ne..].copy_from_slice(&self.xdd[nq..]);
+        } else {
+            dydt[..n].copy_from_slice(&y[n..]);
+            dydt[n..].copy_from_slice(&self.xdd);
+        }
+    }
+
+    /// [`ArmOde::sample`] for every lane: the state and torque at `(t, y)` on the pieces of
+    /// `piece_at`, then each lane's sample from its own chains. Leaves `piece_at` as it was.
+    fn sample(
+        &mut self,
+        t: f64,
+        piece_at: f64,
+        y: &[L],
+        preps: &[&LanePrep],
+        samples: &mut [Sample],
+        scratch: &mut [f64],
+    ) {
+        let keep = self.piece_at;
+        self.piece_at = piece_at;
+        if self.prescribed {
+            self.evaluate(t, y);
+        } else {
+            self.state_and_torque(t, y);
+        }
+        self.piece_at = keep;
+        let (n, nq) = (self.n, self.nq);
+        for (i, (s, p)) in samples.iter_mut().zip(preps).enumerate() {
+            s.t = t;
+            for j in 0..nq {
+                s.q_ref[j] = self.q_ref[j].lane(i);
+                s.q[j] = self.x[j].lane(i);
+                s.qd[j] = self.xd[j].lane(i);
+                s.tau[j] = self.tau[j].lane(i);
+            }
+            for a in 0..n {
+                scratch[a] = self.x[a].lane(i);
+            }
+            let tip = p.chain.tip_and_deflections(&scratch[..n], &mut s.defl);
+            s.tip = [tip.x, tip.y];
+            let mut defl = [0.0; 4];
+            let r = p.rigid.tip_and_deflections(&s.q_ref, &mut defl[..nq]);
+            s.tip_ref = [r.x, r.y];
+            p.chain.stresses(&scratch[..n], &mut s.stress);
+        }
+    }
+}
+
+/// Mark the lanes of `v` that hold a non-finite number.
+#[inline(always)]
+fn mark_non_finite<L: Lane>(v: &[L], failed: &mut [bool]) {
+    for x in v {
+        for (i, f) in failed.iter_mut().enumerate() {
+            if !x.lane(i).is_finite() {
+                *f = true;
+            }
+        }
+    }
+}
+
+/// Run the `L::N` prepared points `preps` (of `base`'s structure and step grid) in lockstep:
+/// [`Scenario::simulate_chain_form`] with the compiled form and RK4, every lane at once. A lane
+/// that fails anywhere the scalar path would stop gives None (the caller reruns it alone);
+/// None for the whole batch when the lanes do not share a structure.
+#[inline(always)]
+fn run_lanes<L: Lane>(
+    preps: &[&LanePrep],
+    base: &Scenario,
+    model: &str,
+) -> Option<Vec<Option<ModelRun>>> {
+    let nl = L::N;
+    debug_assert_eq!(preps.len(), nl);
+    let chains: Vec<&CompiledChain> = preps.iter().map(|p| &p.compiled).collect();
+    let rigids: Vec<&CompiledChain> = preps.iter().map(|p| &p.compiled_rigid).collect();
+    let chain = CompiledChain::from_lanes::<L>(&chains)?;
+    let rigid = CompiledChain::from_lanes::<L>(&rigids)?;
+    let scalar_chains: Vec<&Chain> = preps.iter().map(|p| &p.chain).collect();
+    let (n, nq) = (chain.ndof, chain.n_joints);
+    let prescribed = matches!(base.actuation, Actuation::Prescribed);
+    let pd = match &base.actuation {
+        Actuation::Pd { .. } => {
+            let gains = |pick: &dyn Fn(&Scenario) -> Option<&Vec<f64>>| -> Option<Vec<L>> {
+                let g: Vec<&Vec<f64>> = preps
+                    .iter()
+                    .map(|p| pick(&p.scenario))
+                    .collect::<Option<_>>()?;
+                Some((0..nq).map(|j| L::from_fn(|i| g[i][j])).collect())
+            };
+            let kp = gains(&|s| match &s.actuation {
+                Actuation::Pd { kp, .. } => Some(kp),
+                _ => None,
+            })?;
+            let kd = gains(&|s| match &s.actuation {
+                Actuation::Pd { kd, .. } => Some(kd),
+                _ => None,
+            })?;
+            Some((kp, kd))
+        }
+        _ => None,
+    };
+    let z = |k: usize| vec![L::zero(); k];
+    let mut ode = LaneOde {
+        cws: chain.workspace(),
+        rws: rigid.workspace(),
+        chain,
+        rigid,
+        forces_of: LaneForces::new(&scalar_chains),
+        trajs: preps.iter().map(|p| &p.scenario.trajectory).collect(),
+        prescribed,
+        pd,
+        n,
+        nq,
+        m: z(n * n),
+        mee: z(n * n),
+        bias: z(n),
+        forces: z(n),
+        x: z(n),
+        xd: z(n),
+        xdd: z(n),
+        q_ref: z(nq),
+        qd_ref: z(nq),
+        qdd_ref: z(nq),
+        tau: z(nq),
+        rq: vec![0.0; nl * nq],
+        rqd: vec![0.0; nl * nq],
+        rqdd: vec![0.0; nl * nq],
+        piece_at: base.trajectory.piece_after(0.0),
+        failed: vec![false; nl],
+    };
+    let dim = ode.dim();
+    let mut y = z(dim);
+    for a in 0..dim {
+        let off = if prescribed { nq } else { 0 };
+        if a < n - off {
+            y[a] = L::from_fn(|i| preps[i].x0[off + a]);
+        }
+    }
+    let dt = preps[0].dt;
+    let mut accs: Vec<MetricsAccumulator> = preps.iter().map(|p| p.accumulator()).collect();
+    let mut samples: Vec<Sample> = (0..nl).map(|_| Sample::new(nq)).collect();
+    let mut lefts: Vec<Sample> = (0..nl).map(|_| Sample::new(nq)).collect();
+    let mut scratch = vec![0.0; n];
+    let stops = base.stops();
+    let grid = crate::integrate::stop_grid(0.0, base.t_end, &stops);
+    let piece_for_sample = |t: f64, at_stop: bool| {
+        if !at_stop {
+            return t;
+        }
+        let next = grid.partition_point(|&g| g <= t);
+        match grid.get(next) {
+            Some(&b) => 0.5 * (t + b),
+            None => base.trajectory.piece_after(t),
+        }
+    };
+    let piece_before = |t: f64| {
+        let at = grid.partition_point(|&g| g < t);
+        0.5 * (grid[at.saturating_sub(1)] + t)
+    };
+    let kinks = base.trajectory.kinks();
+    let on_kink = |t: f64| {
+        let tol = 1e-12 * (1.0 + t.abs());
+        let i = kinks.partition_point(|&k| k < t - tol);
+        kinks.get(i).is_some_and(|&k| k <= t + tol)
+    };
+    // The observer of `simulate_chain_form`, lane by lane; a lane it would stop is marked.
+    let mut observe = |ode: &mut LaneOde<L>, t: f64, y: &[L], at_stop: bool| {
+        ode.sample(
+            t,
+            piece_for_sample(t, at_stop),
+            y,
+            preps,
+            &mut samples,
+            &mut scratch,
+        );
+        let left = at_stop && t > 0.0 && on_kink(t);
+        if left {
+            ode.sample(t, piece_before(t), y, preps, &mut lefts, &mut scratch);
+        }
+        for i in 0..nl {
+            let s = &mut samples[i];
+            if left {
+                s.tau_left.copy_from_slice(&lefts[i].tau);
+            } else {
+                s.tau_left.copy_from_slice(&s.tau);
+            }
+            if ode.failed[i] {
+                continue;
+            }
+            let lengths = &preps[i].chain.links;
+            let runaway = (0..nq).any(|j| {
+                (s.q[j] - s.q_ref[j]).abs() > RUNAWAY_JOINT_ERROR
+                    || s.defl[j].abs() > lengths[j].length
+            });
+            if runaway {
+                ode.failed[i] = true;
+                continue;
+            }
+            accs[i].observe(s);
+        }
+    };
+    observe(&mut ode, 0.0, &y, true);
+
+    // `rk4_run` and `rk4_step` of integrate.rs over lanes, operation for operation.
+    let (mut k1, mut k2, mut k3, mut k4) = (z(dim), z(dim), z(dim), z(dim));
+    let (mut ytmp, mut ynew) = (z(dim), z(dim));
+    let mut steps = 0usize;
+    let k = L::splat;
+    for seg in grid.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        let ns = crate::integrate::rk4_substeps(b - a, dt);
+        let h_seg = (b - a) / ns as f64;
+        ode.piece_at = 0.5 * (a + b);
+        for i in 0..ns {
+            let t = a + i as f64 * h_seg;
+            if steps >= base.max_steps {
+                return Some(vec![None; nl]);
+            }
+            let last = i + 1 == ns;
+            let t_next = if last { b } else { a + (i + 1) as f64 * h_seg };
+            let h = t_next - t;
+            let t_half = t + 0.5 * h;
+            let t_c1 = crate::integrate::end_stage_time(t_next, last);
+            ode.rhs(t, &y, &mut k1);
+            for i in 0..dim {
+                ytmp[i] = y[i] + k(0.5 * h) * k1[i];
+            }
+            mark_non_finite(&ytmp, &mut ode.failed);
+            ode.rhs(t_half, &ytmp, &mut k2);
+            for i in 0..dim {
+                ytmp[i] = y[i] + k(0.5 * h) * k2[i];
+            }
+            mark_non_finite(&ytmp, &mut ode.failed);
+            ode.rhs(t_half, &ytmp, &mut k3);
+            for i in 0..dim {
+                ytmp[i] = y[i] + k(h) * k3[i];
+            }
+            mark_non_finite(&ytmp, &mut ode.failed);
+            ode.rhs(t_c1, &ytmp, &mut k4);
+            for i in 0..dim {
+                ynew[i] = y[i] + k(h / 6.0) * (k1[i] + k(2.0) * k2[i] + k(2.0) * k3[i] + k4[i]);
+            }
+            mark_non_finite(&ynew, &mut ode.failed);
+            y.copy_from_slice(&ynew);
+            steps += 1;
+            observe(&mut ode, t_next, &y, last);
+            if ode.failed.iter().all(|f| *f) {
+                return Some(vec![None; nl]);
+            }
+        }
+    }
+    let failed = ode.failed.clone();
+    Some(
+        accs.into_iter()
+            .zip(preps)
+            .zip(failed)
+            .map(|((acc, p), failed)| {
+                (!failed).then(|| ModelRun {
+                    model: model.to_string(),
+                    flexible: p.flexible.clone(),
+                    outcome: Outcome::Completed,
+                    metrics: Some(acc.finish()),
+                    stats: RunStats {
+                        omega_max: p.omega_max,
+                        dt: Some(p.dt),
+                        steps,
+                        rejected: 0,
+                        rhs_evals: 4 * steps,
+                    },
+                    series: None,
+                })
+            })
+            .collect(),
+    )
 }

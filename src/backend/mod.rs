@@ -230,7 +230,9 @@ pub fn bench_cases() -> Vec<(&'static str, Vec<(String, String)>)> {
 }
 
 /// `points` scenarios of a grid that varies `vm` slightly (within the trapezoid's valid range)
-/// around the base scenario.
+/// around the base scenario, in groups of [`LANES`](crate::simulate::LANES) points that share
+/// `vm` and differ in the links' Young's modulus (1 % apart), so that the batched CPU path
+/// finds lanes of one step grid, as on a sweep's vm x payload grid.
 pub fn bench_grid(base: &Scenario, points: usize) -> Result<Vec<Scenario>, String> {
     let traj = &base.trajectory;
     let Some(resolved) = traj.trapezoid() else {
@@ -239,9 +241,11 @@ pub fn bench_grid(base: &Scenario, points: usize) -> Result<Vec<Scenario>, Strin
     let (q0, q1) = (traj.q_start().to_vec(), traj.q_end().to_vec());
     let t_f: Vec<f64> = resolved.iter().map(|r| r.t_f).collect();
     let vm0: Vec<f64> = resolved.iter().map(|r| r.vm).collect();
+    let lanes = crate::simulate::LANES;
     (0..points)
         .map(|k| {
-            let f = 1.0 + 0.02 * (k as f64 / points.max(1) as f64 - 0.5);
+            let g = (k / lanes * lanes) as f64;
+            let f = 1.0 + 0.02 * (g / points.max(1) as f64 - 0.5);
             let vm: Vec<f64> = vm0.iter().map(|v| v * f).collect();
             let spec = crate::trajectory::TrapezoidSpec {
                 vm: Some(vm),
@@ -250,8 +254,13 @@ pub fn bench_grid(base: &Scenario, points: usize) -> Result<Vec<Scenario>, Strin
             };
             let trajectory = crate::trajectory::Trajectory::trapezoidal(&q0, &q1, &spec)
                 .map_err(|e| e.to_string())?;
+            let mut arm = base.arm.clone();
+            for l in &mut arm.links {
+                l.e_modulus *= 1.0 + 0.01 * (k % lanes) as f64;
+            }
             Ok(Scenario {
                 trajectory,
+                arm,
                 ..base.clone()
             })
         })
@@ -302,6 +311,39 @@ pub fn bench_cpu_form(
     Ok(row(
         format!(
             "cpu {threads} thread{}, {what}",
+            if threads == 1 { "" } else { "s" }
+        ),
+        model,
+        &runs,
+        t0.elapsed().as_secs_f64(),
+    ))
+}
+
+/// Time `scenarios` x `model` on the CPU with `threads` rayon threads, [`LANES`] consecutive
+/// scenarios at a time in SIMD lanes where they share a structure and step grid
+/// ([`simulate_lanes`](crate::simulate::simulate_lanes); the others alone).
+///
+/// [`LANES`]: crate::simulate::LANES
+pub fn bench_cpu_lanes(
+    scenarios: &[Scenario],
+    model: &str,
+    threads: usize,
+) -> Result<BenchRow, String> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    let refs: Vec<&Scenario> = scenarios.iter().collect();
+    let runs: Vec<Result<ModelRun, String>> = pool.install(|| {
+        refs.par_chunks(crate::simulate::LANES)
+            .flat_map_iter(|c| crate::simulate::simulate_lanes(c, model))
+            .map(|r| r.run.map_err(|e| e.to_string()))
+            .collect()
+    });
+    Ok(row(
+        format!(
+            "cpu {threads} thread{}, compiled, batched",
             if threads == 1 { "" } else { "s" }
         ),
         model,

@@ -130,11 +130,14 @@ impl Engine<'_> {
 
 /// Run every model of the chunk's points on `engine`; results point-major, in item order.
 /// `weights[b * models + m]`: the estimated RK4 steps of item (b, m), what `progress` counts.
+/// `lanes`: on the CPU, items of one model whose points share a structure and step grid run
+/// [`LANES`](crate::simulate::LANES) at a time in lockstep (same results, item by item).
 fn run_items(
     plan: &Plan,
     setups: &[PointSetup],
     batch: &[usize],
     engine: &Engine,
+    lanes: bool,
     progress: &Reporter,
     weights: &[u64],
 ) -> Vec<ItemResult> {
@@ -150,6 +153,11 @@ fn run_items(
         r
     };
     let (ctx, lost) = match engine {
+        Engine::Cpu if lanes => {
+            return cpu_lanes(plan, setups, batch, &items, &|i| {
+                progress.advance(weight(i));
+            })
+        }
         Engine::Cpu => return items.par_iter().map(|i| cpu(*i)).collect(),
         Engine::Gpu { ctx, lost } => (ctx, lost),
     };
@@ -197,6 +205,82 @@ fn run_items(
     }
     out.into_iter()
         .map(|r| r.expect("every item ran on one backend"))
+        .collect()
+}
+
+/// The CPU items in lane groups: up to [`LANES`](crate::simulate::LANES) items in item order
+/// with the same [`lane_key`](crate::simulate::lane_key) (same model, structure and step
+/// grid) form one group, run by [`simulate_lanes`](crate::simulate::simulate_lanes); the
+/// groups depend on the items only, never on the thread count.
+fn cpu_lanes(
+    plan: &Plan,
+    setups: &[PointSetup],
+    batch: &[usize],
+    items: &[(usize, usize)],
+    advance: &(dyn Fn((usize, usize)) + Sync),
+) -> Vec<ItemResult> {
+    use crate::simulate::{lane_key, simulate_lanes, LANES};
+    let keys: Vec<Option<String>> = items
+        .par_iter()
+        .map(|(b, m)| {
+            let s = setups[*b].scenario.as_ref().ok()?;
+            lane_key(s, &plan.models[*m])
+        })
+        .collect();
+    let mut groups: Vec<Vec<usize>> = vec![];
+    let mut open: std::collections::HashMap<&str, usize> = Default::default();
+    for (i, key) in keys.iter().enumerate() {
+        let Some(key) = key else {
+            groups.push(vec![i]);
+            continue;
+        };
+        match open.get(key.as_str()) {
+            Some(&g) if groups[g].len() < LANES => groups[g].push(i),
+            _ => {
+                open.insert(key, groups.len());
+                groups.push(vec![i]);
+            }
+        }
+    }
+    let done: Vec<Vec<ItemResult>> = groups
+        .par_iter()
+        .map(|g| {
+            let (b0, m) = items[g[0]];
+            if g.len() == 1 {
+                let r = run_item(plan, &setups[b0], batch[b0], m);
+                advance(items[g[0]]);
+                return vec![r];
+            }
+            let scenarios: Vec<&crate::simulate::Scenario> = g
+                .iter()
+                .map(|&i| {
+                    let b = items[i].0;
+                    setups[b]
+                        .scenario
+                        .as_ref()
+                        .expect("keyed items have a scenario")
+                })
+                .collect();
+            let start = std::time::Instant::now();
+            let runs = simulate_lanes(&scenarios, &plan.models[m]);
+            let each = start.elapsed().as_secs_f64() / g.len() as f64;
+            g.iter()
+                .zip(runs)
+                .map(|(&i, r)| {
+                    advance(items[i]);
+                    item_from_run(batch[items[i].0], m, r.run, each)
+                })
+                .collect()
+        })
+        .collect();
+    let mut out: Vec<Option<ItemResult>> = (0..items.len()).map(|_| None).collect();
+    for (g, rs) in groups.iter().zip(done) {
+        for (&i, r) in g.iter().zip(rs) {
+            out[i] = Some(r);
+        }
+    }
+    out.into_iter()
+        .map(|r| r.expect("every item is in one group"))
         .collect()
 }
 
@@ -383,6 +467,9 @@ pub struct RunOptions {
     /// points per chunk: the unit of parallel work, of durable writes and of resume
     pub chunk_points: usize,
     pub progress: Progress,
+    /// CPU: run points of one structure and step grid in SIMD lanes
+    /// ([`simulate_lanes`](crate::simulate::simulate_lanes)); the results are the same
+    pub batch: bool,
 }
 
 impl RunOptions {
@@ -454,7 +541,15 @@ pub fn execute(
                 let chunk_weights = weights
                     .get(first..first + batch.len() * n_models)
                     .unwrap_or(&[]);
-                let results = run_items(plan, &setups, batch, engine, &progress, chunk_weights);
+                let results = run_items(
+                    plan,
+                    &setups,
+                    batch,
+                    engine,
+                    options.batch,
+                    &progress,
+                    chunk_weights,
+                );
                 let domains: Vec<PointDomain> = results
                     .chunks(n_models)
                     .map(|rs| point_domain(plan, rs))
