@@ -180,7 +180,10 @@ fn validate_prints_the_calibrated_estimate_structure_by_structure() {
     assert!(wall_line.contains("(cpu, 1 thread"), "{wall_line}");
     // The estimate itself is a wall time, so it is not held against the run's here (no
     // timed assertions in tests): docs/performance.md gives estimated against measured pairs.
-    assert!(seconds_after(wall_line, "estimated wall time:") > 0.0, "{wall_line}");
+    assert!(
+        seconds_after(wall_line, "estimated wall time:") > 0.0,
+        "{wall_line}"
+    );
 }
 
 #[test]

@@ -5,6 +5,7 @@ pub mod beam;
 pub mod chain;
 pub mod compiled;
 pub mod exact;
+pub mod lanes;
 pub mod modes;
 pub mod spin;
 pub mod statics;

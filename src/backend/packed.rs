@@ -584,6 +584,8 @@ pub enum Unsupported {
     TooManySegments { n: usize },
     #[error("a zero horizon (t_end = 0) runs on the CPU")]
     ZeroHorizon,
+    #[error("an exact link (kinematics = \"exact\") runs on the CPU: the kernel has floating-frame links only")]
+    ExactLink,
     #[error("{steps} RK4 steps do not fit the GPU step counter")]
     TooManySteps { steps: usize },
     /// the CPU path reports the same error (a bad model string, no static equilibrium, ...)
@@ -716,6 +718,9 @@ fn is_quintic(scenario: &Scenario) -> bool {
 
 fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsupported> {
     let chain = Chain::new(&scenario.arm, flexible);
+    if chain.has_exact() {
+        return Err(Unsupported::ExactLink);
+    }
     if chain.ndof > MAX_DOF {
         return Err(Unsupported::TooManyDof { ndof: chain.ndof });
     }
