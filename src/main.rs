@@ -778,8 +778,9 @@ fn run_bench(
                     (None, Some(ctx)) => bench_gpu(ctx, &grid, "FF").map_err(Failure::runtime)?,
                     (None, None) => continue,
                 };
-                if form == Some(RhsForm::Compiled) && t == threads && !lanes {
-                    cpu_all = Some(r.steps_per_s);
+                // the GPU against the fastest CPU path on all threads (batched where it pays)
+                if form == Some(RhsForm::Compiled) && t == threads {
+                    cpu_all = Some(cpu_all.unwrap_or(0.0).max(r.steps_per_s));
                 }
                 let ratio = match (form, cpu_all) {
                     (None, Some(c)) if c > 0.0 => format!("{:.3}x", r.steps_per_s / c),
@@ -801,7 +802,7 @@ fn run_bench(
     }
     progress.finish();
     println!(
-        "vs cpu: GPU steps x sims/s over the compiled CPU path on {threads} threads, same grid"
+        "vs cpu: GPU steps x sims/s over the fastest compiled CPU row (scalar or batched) on {threads} threads, same grid"
     );
     Ok(())
 }
