@@ -410,41 +410,11 @@ pub fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), usiz
 
 #[inline(always)]
 fn cholesky_body(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), usize> {
-    let (a, b) = (&mut a[..n * n], &mut b[..n]);
-    for j in 0..n {
-        let mut d = a[j + j * n];
-        for k in 0..j {
-            d -= a[j + k * n] * a[j + k * n];
-        }
-        if d <= 0.0 || !d.is_finite() {
-            return Err(j);
-        }
-        let d = d.sqrt();
-        a[j + j * n] = d;
-        for i in (j + 1)..n {
-            let mut s = a[i + j * n];
-            for k in 0..j {
-                s -= a[i + k * n] * a[j + k * n];
-            }
-            a[i + j * n] = s / d;
-        }
-    }
-    // L y = b, then L^T x = y
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i + k * n] * b[k];
-        }
-        b[i] = s / a[i + i * n];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= a[k + i * n] * b[k];
-        }
-        b[i] = s / a[i + i * n];
-    }
-    Ok(())
+    let mut bad = None;
+    cholesky_lanes(a, n, b, |j, _| {
+        bad.get_or_insert(j);
+    });
+    bad.map_or(Ok(()), Err)
 }
 
 /// The fastest rate the PD gains add at `x0`: `max_j (kd_j (M^-1)_jj + sqrt(kp_j (M^-1)_jj))`,
@@ -1111,20 +1081,21 @@ impl<L: Lane> LaneForces<L> {
     }
 }
 
-/// [`cholesky_solve`] over lanes: the same operations lane by lane; a lane whose pivot is not
-/// positive (or not finite) is marked in `failed` and goes on with meaningless numbers.
+/// The Cholesky factorisation and solve of [`cholesky_solve`] over lanes (`f64` is one lane):
+/// the same operations lane by lane. A pivot `j` not positive (or not finite) in lane `i`
+/// calls `bad(j, i)`; that lane goes on with meaningless numbers.
 #[inline(always)]
-fn cholesky_lanes<L: Lane>(a: &mut [L], n: usize, b: &mut [L], failed: &mut [bool]) {
+fn cholesky_lanes<L: Lane>(a: &mut [L], n: usize, b: &mut [L], mut bad: impl FnMut(usize, usize)) {
     let (a, b) = (&mut a[..n * n], &mut b[..n]);
     for j in 0..n {
         let mut d = a[j + j * n];
         for k in 0..j {
             d -= a[j + k * n] * a[j + k * n];
         }
-        for (i, f) in failed.iter_mut().enumerate() {
+        for i in 0..L::N {
             let di = d.lane(i);
             if di <= 0.0 || !di.is_finite() {
-                *f = true;
+                bad(j, i);
             }
         }
         let d = d.sqrt();
@@ -1279,7 +1250,10 @@ impl<L: Lane> LaneOde<'_, L> {
                 }
                 self.xdd[nq + a] = r;
             }
-            cholesky_lanes(&mut self.mee, ne, &mut self.xdd[nq..], &mut self.failed);
+            let failed = &mut self.failed;
+            cholesky_lanes(&mut self.mee, ne, &mut self.xdd[nq..], |_, i| {
+                failed[i] = true
+            });
             self.xdd[..nq].copy_from_slice(&self.qdd_ref);
             for j in 0..nq {
                 let mut t = -self.forces[j];
@@ -1290,7 +1264,8 @@ impl<L: Lane> LaneOde<'_, L> {
             }
         } else {
             self.xdd.copy_from_slice(&self.forces);
-            cholesky_lanes(&mut self.m, n, &mut self.xdd, &mut self.failed);
+            let failed = &mut self.failed;
+            cholesky_lanes(&mut self.m, n, &mut self.xdd, |_, i| failed[i] = true);
         }
     }
 
