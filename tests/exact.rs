@@ -170,11 +170,12 @@ fn the_kinematics_key_is_checked_and_set_from_the_command_line() {
 
 #[test]
 fn jobs_with_an_exact_flexible_link_leave_the_gpu() {
+    use flexsweep::backend::packed::{pack, Unsupported};
+    let refused = |s: &Scenario, model| matches!(pack(s, model), Err(Unsupported::ExactLink));
     let s = paper_with(&[("arm.links.0.kinematics", "exact")]);
-    let exact = |model| flexsweep::backend::has_exact_link(&s, model);
-    assert!(exact("FF") && exact("FR"));
-    assert!(!exact("RF") && !exact("RR"));
-    assert!(!flexsweep::backend::has_exact_link(&paper_with(&[]), "FF"));
+    assert!(refused(&s, "FF") && refused(&s, "FR"));
+    assert!(!refused(&s, "RF") && !refused(&s, "RR"));
+    assert!(!refused(&paper_with(&[]), "FF"));
 }
 
 #[test]

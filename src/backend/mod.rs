@@ -120,14 +120,6 @@ pub fn run_jobs(
     Ok((runs, report))
 }
 
-/// Whether `model` makes a link of `s` flexible with the exact kinematics.
-pub fn has_exact_link(s: &Scenario, model: &str) -> bool {
-    model
-        .chars()
-        .zip(&s.arm.links)
-        .any(|(c, l)| matches!(c, 'F' | 'f') && l.kinematics == crate::arm::Kinematics::Exact)
-}
-
 fn cpu_run(s: &Scenario, model: &str) -> Result<ModelRun, String> {
     s.simulate(model, false).map_err(|e| e.to_string())
 }
@@ -149,14 +141,6 @@ pub fn run_jobs_on(
         let mut packed: Vec<Packed> = Vec::new();
         let mut packed_index: Vec<usize> = Vec::new();
         for (k, (s, model)) in jobs.iter().enumerate() {
-            if has_exact_link(s, model) {
-                report.cpu_because(
-                    "a geometrically exact link (the WGSL kernel has floating-frame links only)"
-                        .into(),
-                );
-                to_cpu.push(k);
-                continue;
-            }
             match pack_cached(s, model, &mut cache) {
                 Ok(p) => {
                     packed.push(p);

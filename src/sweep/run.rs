@@ -199,13 +199,16 @@ fn run_items(
             .par_iter()
             .map(|(b, m)| {
                 let s = setups[*b].scenario.as_ref().ok()?;
-                if crate::backend::has_exact_link(s, &plan.models[*m]) {
-                    EXACT_ON_CPU.call_once(|| {
-                        eprintln!("note: models with an exact link run on the CPU (the WGSL kernel has floating-frame links only)")
-                    });
-                    return None;
+                match crate::backend::packed::pack(s, &plan.models[*m]) {
+                    Ok(p) => Some(p),
+                    Err(crate::backend::packed::Unsupported::ExactLink) => {
+                        EXACT_ON_CPU.call_once(|| {
+                            eprintln!("note: models with an exact link run on the CPU (the WGSL kernel has floating-frame links only)")
+                        });
+                        None
+                    }
+                    Err(_) => None,
                 }
-                crate::backend::packed::pack(s, &plan.models[*m]).ok()
             })
             .collect();
         let mut index = vec![];
