@@ -333,6 +333,21 @@ fn gpu_or_skip() -> bool {
     false
 }
 
+/// `sweep run study --backend backend` into `dir/backend`, which it returns.
+fn run_on(study: &Path, dir: &Path, backend: &str) -> PathBuf {
+    let out = dir.join(backend);
+    let o = sweep(&[
+        "run",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        backend,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
 #[test]
 fn sweep_run_on_the_gpu_agrees_with_the_cpu_within_the_stated_tolerances() {
     if !gpu_or_skip() {
@@ -344,20 +359,7 @@ fn sweep_run_on_the_gpu_agrees_with_the_cpu_within_the_stated_tolerances() {
         paper[..paper.find("\n[grid]").unwrap()].replace("elements = 4", "elements = 4\nmodes = 1");
     let study = dir.join("g.toml");
     std::fs::write(&study, format!("{body}\n[grid]\n\"trajectory.vm\" = [2.0, 4.0841]\n\"arm.links.*.E\" = [2.0e11, 2.0e12]\n")).unwrap();
-    let run = |backend: &str| {
-        let out = dir.join(backend);
-        let o = sweep(&[
-            "run",
-            study.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--backend",
-            backend,
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        out
-    };
-    let (cpu, gpu) = (run("cpu"), run("gpu"));
+    let (cpu, gpu) = (run_on(&study, &dir, "cpu"), run_on(&study, &dir, "gpu"));
     let manifest = std::fs::read_to_string(gpu.join("manifest.json")).unwrap();
     assert!(manifest.contains("\"backend\": \"gpu: "), "{manifest}");
     let (a, b) = (
@@ -633,20 +635,7 @@ fn gpu_sweep_labels_equal_the_cpu_where_the_arm_is_chaotic() {
         format!("{head}\n[grid]\n\"trajectory.vm\" = [2.7, 2.8315789473684214]\n\"arm.payload_ratio\" = [0.1, 0.4, 0.5, 0.6]\n"),
     )
     .unwrap();
-    let run = |backend: &str| {
-        let out = dir.join(backend);
-        let o = sweep(&[
-            "run",
-            study.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--backend",
-            backend,
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        out
-    };
-    let (cpu, gpu) = (run("cpu"), run("gpu"));
+    let (cpu, gpu) = (run_on(&study, &dir, "cpu"), run_on(&study, &dir, "gpu"));
     let (a, b) = (
         read_rows(&cpu.join("domains.csv")),
         read_rows(&gpu.join("domains.csv")),
