@@ -15,7 +15,7 @@
 use super::beam::{gauss_legendre_unit, BeamFe, BeamProps};
 use super::exact::{ExactLink, ExactScratch, LocalPoint};
 use super::{ArmParams, Kinematics, LinkParams};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
 /// One material sample of a link: where it is, how much mass it stands for, and the linear maps
 /// from the link's elastic coordinates to `w(x)` and to `S(x)` (foreshortening).
@@ -140,6 +140,8 @@ pub struct Workspace {
     /// mass matrix and bias of [`Chain::inverse_dynamics`]
     m: DMatrix<f64>,
     bias: Vec<f64>,
+    /// one link's weighted Jacobian rows and their Gram matrix (see [`Gram`])
+    gram: Gram,
 }
 
 impl Workspace {
@@ -156,6 +158,7 @@ impl Workspace {
             exact: ExactScratch::new(ndof),
             m: DMatrix::zeros(ndof, ndof),
             bias: z,
+            gram: Gram::default(),
         }
     }
 }
@@ -270,6 +273,7 @@ impl Chain {
         let mut phi = 0.0;
         let mut phid = 0.0;
         let g = self.g;
+        let gather = msl.is_some();
         for (i, link) in self.links.iter().enumerate() {
             // Joint i: the link's base frame turns by q_i relative to the previous tip tangent.
             phi += x[i];
@@ -300,8 +304,12 @@ impl Chain {
                     joy,
                     a_phi,
                     exact,
+                    gram,
                     ..
                 } = &mut *ws;
+                if gather {
+                    gram.start(ex.mass_points() + 1, active.len());
+                }
                 let mut tip_acc = (0.0, 0.0);
                 let frame = Frame {
                     e_off: link.e_off,
@@ -319,45 +327,39 @@ impl Chain {
                         tip_acc = (ax, ay);
                     }
                     if dm > 0.0 {
-                        accumulate(
-                            msl.as_deref_mut(),
-                            bias,
-                            ndof,
-                            active,
-                            jx,
-                            jy,
-                            dm,
-                            ax,
-                            ay + g,
-                        );
+                        accumulate(bias, active, jx, jy, dm, ax, ay + g);
+                        if gather {
+                            gram.push(active, jx, jy, dm);
+                        }
                     }
                 });
                 tip_acc
             } else {
+                if gather {
+                    ws.gram.start(link.points.len() + 1, active.len());
+                }
                 for p in &link.points {
                     let (ax, ay) =
                         point_kinematics(fs, link, p, e, ed, rot, phid, (acox, acoy), ws);
-                    let m = msl.as_deref_mut();
-                    accumulate(m, bias, ndof, active, &ws.jx, &ws.jy, p.dm, ax, ay + g);
+                    accumulate(bias, active, &ws.jx, &ws.jy, p.dm, ax, ay + g);
+                    if gather && p.dm > 0.0 {
+                        ws.gram.push(active, &ws.jx, &ws.jy, p.dm);
+                    }
                 }
                 // The tip: its point mass, and the origin of the next link (carry J and a_c).
                 let (ax, ay) =
                     point_kinematics(fs, link, &link.tip, e, ed, rot, phid, (acox, acoy), ws);
                 if link.tip_mass > 0.0 {
-                    accumulate(
-                        msl.as_deref_mut(),
-                        bias,
-                        ndof,
-                        active,
-                        &ws.jx,
-                        &ws.jy,
-                        link.tip_mass,
-                        ax,
-                        ay + g,
-                    );
+                    accumulate(bias, active, &ws.jx, &ws.jy, link.tip_mass, ax, ay + g);
+                    if gather {
+                        ws.gram.push(active, &ws.jx, &ws.jy, link.tip_mass);
+                    }
                 }
                 (ax, ay)
             };
+            if let Some(m) = msl.as_deref_mut() {
+                ws.gram.add_to(m, ndof, active);
+            }
             acox = ax;
             acoy = ay;
             for &k in active {
@@ -629,11 +631,9 @@ impl Frame<'_> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// A point's share of the bias, `dm J^T (a_c + g)`, on the columns its link touches.
 fn accumulate(
-    mut m: Option<&mut [f64]>,
     bias: &mut [f64],
-    ndof: usize,
     active: &[usize],
     jx: &[f64],
     jy: &[f64],
@@ -641,18 +641,77 @@ fn accumulate(
     fx: f64,
     fy: f64,
 ) {
-    for (ia, &a) in active.iter().enumerate() {
-        let (xa, ya) = (dm * jx[a], dm * jy[a]);
-        bias[a] += xa * fx + ya * fy;
-        let Some(m) = m.as_deref_mut() else { continue };
-        if xa == 0.0 && ya == 0.0 {
-            continue;
+    for &a in active {
+        bias[a] += dm * (jx[a] * fx + jy[a] * fy);
+    }
+}
+
+/// The mass points' share of the mass matrix, `sum dm J^T J`, one link at a time: each point's
+/// Jacobian rows on the link's columns, weighted by `sqrt(dm)`, are gathered as rows of `J_w`,
+/// and `J_w^T J_w` is one matrix product (nalgebra's `gemm`, which hands it to matrixmultiply's
+/// blocked, vectorised kernel). A rank-2 update per point costs the same arithmetic but runs
+/// several times slower at 8 or more elements, where it was most of the RHS.
+#[derive(Debug, Clone, Default)]
+struct Gram {
+    /// `J_w`, column-major: `stride` rows (two per mass point) by the link's active columns
+    rows: Vec<f64>,
+    /// `J_w^T`, column-major and contiguous (`cols` by `used`)
+    rows_t: Vec<f64>,
+    stride: usize,
+    used: usize,
+    cols: usize,
+    /// `J_w^T J_w`, `cols x cols`
+    prod: Vec<f64>,
+}
+
+impl Gram {
+    fn start(&mut self, points: usize, cols: usize) {
+        self.stride = 2 * points;
+        self.cols = cols;
+        self.used = 0;
+        let len = self.stride * cols;
+        if self.rows.len() < len {
+            self.rows.resize(len, 0.0);
+            self.rows_t.resize(len, 0.0);
         }
-        for &b in &active[ia..] {
-            // upper triangle (a <= b in active order, which is not index order: store at (min, max))
-            let (r, col) = if a <= b { (a, b) } else { (b, a) };
-            m[r + col * ndof] += xa * jx[b] + ya * jy[b];
+        if self.prod.len() < cols * cols {
+            self.prod.resize(cols * cols, 0.0);
         }
+    }
+
+    fn push(&mut self, active: &[usize], jx: &[f64], jy: &[f64], dm: f64) {
+        let (w, r, st, n) = (dm.sqrt(), self.used, self.stride, self.cols);
+        debug_assert!(r + 2 <= st && active.len() == n);
+        for (c, &a) in active.iter().enumerate() {
+            let (x, y) = (w * jx[a], w * jy[a]);
+            self.rows[r + c * st] = x;
+            self.rows[r + 1 + c * st] = y;
+            self.rows_t[c + r * n] = x;
+            self.rows_t[c + (r + 1) * n] = y;
+        }
+        self.used += 2;
+    }
+
+    /// Add `J_w^T J_w` to the upper triangle of `m` (`ndof x ndof`, column-major), and empty.
+    fn add_to(&mut self, m: &mut [f64], ndof: usize, active: &[usize]) {
+        let (n, st, used) = (self.cols, self.stride, self.used);
+        if used == 0 || n == 0 {
+            return;
+        }
+        // Both operands have unit row stride: J_w is a view of `used` rows of its buffer.
+        let j =
+            DMatrixView::from_slice_with_strides(&self.rows[..(n - 1) * st + used], used, n, 1, st);
+        let jt = DMatrixView::from_slice(&self.rows_t[..n * used], n, used);
+        let mut p = DMatrixViewMut::from_slice(&mut self.prod[..n * n], n, n);
+        p.gemm(1.0, &jt, &j, 0.0);
+        for (ib, &b) in active.iter().enumerate() {
+            for (ia, &a) in active[..=ib].iter().enumerate() {
+                // upper triangle, stored at (min, max) as add_rotary does
+                let (r, col) = if a <= b { (a, b) } else { (b, a) };
+                m[r + col * ndof] += self.prod[ia + ib * n];
+            }
+        }
+        self.used = 0;
     }
 }
 

@@ -150,6 +150,11 @@ impl ExactLink {
         }
     }
 
+    /// Mass points [`ExactLink::visit`] visits before the tip.
+    pub fn mass_points(&self) -> usize {
+        self.elements * GAUSS
+    }
+
     fn row(&self, el: usize, q: usize) -> &[f64] {
         let o = (el * GAUSS + q) * self.dim;
         &self.rows[o..o + self.dim]
