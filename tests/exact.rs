@@ -5,7 +5,7 @@
 use flexsweep::arm::{modes, ArmParams, Chain, Kinematics, Workspace};
 use flexsweep::config::Config;
 use flexsweep::integrate::{integrate, Control, Method, OdeSystem, RhsError};
-use flexsweep::metrics::Metrics;
+use flexsweep::metrics::{Metrics, Sample};
 use flexsweep::simulate::{
     cholesky_solve, static_state, Actuation, Initial, Integrator, Outcome, Scenario, StepSize,
 };
@@ -361,40 +361,138 @@ fn spin_up_beam_agrees_with_the_floating_link() {
     }
 }
 
+/// The paper's FF case (vm = 1.5 pi) with exact links on `elements` per link, and `sets` on
+/// top: its metrics and its 1 ms series. RK4 at dt_safety 1 (stable to 2.83) keeps the fine
+/// meshes short; every run of a comparison uses it.
+fn paper_ff_exact(elements: usize, sets: &[(&str, &str)]) -> (Metrics, Vec<Sample>) {
+    let ne = elements.to_string();
+    let mut all = EXACT.to_vec();
+    all.extend_from_slice(&[
+        ("arm.links.0.elements", &ne),
+        ("arm.links.1.elements", &ne),
+        ("simulation.dt_safety", "1.0"),
+    ]);
+    all.extend_from_slice(sets);
+    let run = paper_with(&all).simulate("FF", true).unwrap();
+    assert_eq!(run.outcome, Outcome::Completed, "{elements} elements");
+    (run.metrics.unwrap(), run.series.unwrap().rows)
+}
+
+/// Largest difference over the move between two runs' series: joint 1 error, joint 2 error
+/// (rad, each `q - q_ref`) and tip position (m). `err_max` of either run differs from the
+/// other's by no more than this (a maximum moves by at most the largest change of its signal).
+fn series_gap(a: &[Sample], b: &[Sample]) -> [f64; 3] {
+    assert_eq!(a.len(), b.len());
+    let mut gap = [0.0f64; 3];
+    for (x, y) in a.iter().zip(b) {
+        assert!((x.t - y.t).abs() < 1e-12);
+        for (j, g) in gap.iter_mut().take(2).enumerate() {
+            let d = (x.q[j] - x.q_ref[j]) - (y.q[j] - y.q_ref[j]);
+            *g = g.max(d.abs());
+        }
+        gap[2] = gap[2].max((x.tip[0] - y.tip[0]).hypot(x.tip[1] - y.tip[1]));
+    }
+    gap
+}
+
+fn err_max_table(runs: &[(Metrics, Vec<Sample>)]) -> [Vec<f64>; 3] {
+    [
+        runs.iter().map(|r| r.0.err_max[0]).collect(),
+        runs.iter().map(|r| r.0.err_max[1]).collect(),
+        runs.iter().map(|r| r.0.tip_err_max).collect(),
+    ]
+}
+
+const NAMES: [&str; 3] = ["joint 1", "joint 2", "tip"];
+
 #[test]
-fn err_max_of_the_paper_ff_case_converges_with_elements() {
-    // The paper's FF case (vm = 1.5 pi) with exact links on 2, 4 and 8 elements. RK4 at
-    // dt_safety 1 (stable to 2.83) keeps the 8-element run short; every run uses it.
-    let runs: Vec<Metrics> = ["2", "4", "8"]
+fn the_paper_ff_case_converges_at_first_order_with_massless_hubs() {
+    // The paper's joints carry no rotary inertia: a torque step at a joint then acts on a
+    // beam end with no inertia in rotation, which the Euler-Bernoulli continuum answers with
+    // every mode (the end's slope grows like sqrt(t)). Mode n takes ~1/n^2 of the step, so a
+    // mesh that resolves N modes misses ~1/N of it: the joint angles converge at first order
+    // in the element size. The series must converge (each gap shrinks when the mesh is
+    // halved), and with them err_max (by at most the gap).
+    let runs: Vec<_> = [2, 4, 8].iter().map(|&n| paper_ff_exact(n, &[])).collect();
+    let (g1, g2) = (
+        series_gap(&runs[0].1, &runs[1].1),
+        series_gap(&runs[1].1, &runs[2].1),
+    );
+    let table = err_max_table(&runs);
+    for k in 0..3 {
+        println!(
+            "{}: err_max at 2, 4, 8 elements {:?}; series gap 2-4 {:.4e}, 4-8 {:.4e}",
+            NAMES[k], table[k], g1[k], g2[k]
+        );
+        assert!(g2[k] < 0.75 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
+        assert!((table[k][2] - table[k][1]).abs() <= g2[k] + 1e-12);
+    }
+    // The tip, a smooth integral of the link, converges faster than the joints.
+    assert!(g2[2] < 0.35 * g1[2] && g2[2] < 2e-3, "{g1:?} {g2:?}");
+    let tip = &table[2];
+    assert!(
+        (tip[2] - tip[1]).abs() < 0.35 * (tip[1] - tip[0]).abs(),
+        "{tip:?}"
+    );
+    assert!((tip[2] - tip[1]).abs() < 2e-3 * tip[2], "{tip:?}");
+}
+
+#[test]
+fn with_rotary_inertia_at_the_driven_ends_err_max_converges_at_second_order() {
+    // The same arm with gear-motor inertias at the driven beam ends (shoulder rotor, elbow
+    // rotor, elbow housing on link 1's tip; 0.01 and 0.003 kg m^2 against link 1's 0.039 about
+    // its joint): a torque step now meets an inertia, the high modes take little of it, and
+    // err_max converges as fast as the mesh's low modes do, at second order or better.
+    let inertia = [
+        ("arm.joints.0.hub_inertia", "0.01"),
+        ("arm.joints.1.hub_inertia", "0.003"),
+        ("arm.joints.1.motor_inertia", "0.003"),
+    ];
+    let runs: Vec<_> = [2, 4, 8]
         .iter()
-        .map(|ne| {
-            let mut sets = EXACT.to_vec();
-            sets.extend_from_slice(&[
-                ("arm.links.0.elements", ne),
-                ("arm.links.1.elements", ne),
-                ("simulation.dt_safety", "1.0"),
-            ]);
-            metrics(&paper_with(&sets), "FF")
-        })
+        .map(|&n| paper_ff_exact(n, &inertia))
         .collect();
-    let converging = |name: &str, e: &[f64]| {
-        println!("{name} with 2, 4, 8 elements: {e:?}");
+    let (g1, g2) = (
+        series_gap(&runs[0].1, &runs[1].1),
+        series_gap(&runs[1].1, &runs[2].1),
+    );
+    let table = err_max_table(&runs);
+    for k in 0..3 {
+        let e = &table[k];
+        println!(
+            "{}: err_max at 2, 4, 8 elements {e:?}; series gap 2-4 {:.4e}, 4-8 {:.4e}",
+            NAMES[k], g1[k], g2[k]
+        );
+        assert!(g2[k] < 0.35 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
         let (d1, d2) = ((e[1] - e[0]).abs(), (e[2] - e[1]).abs());
-        assert!(d2 < 0.5 * d1, "{name}: {e:?}");
-        assert!(d2 / e[2].abs() < 1e-2, "{name}: {e:?}");
-    };
-    converging(
-        "err_max_2",
-        &runs.iter().map(|m| m.err_max[1]).collect::<Vec<_>>(),
+        assert!(d2 < 0.35 * d1, "{}: {e:?}", NAMES[k]);
+        assert!(d2 < 1e-3 * e[2], "{}: {e:?}", NAMES[k]);
+    }
+}
+
+#[test]
+#[ignore = "16 elements per link: about 2 min alone; .ci/run runs it"]
+fn err_max_of_joint_1_extrapolates_to_one_limit_from_4_8_and_16_elements() {
+    // The paper's FF case itself, where joint 1 converges at first order: err_max(N) ~
+    // e_inf + C/N, so the Richardson limits 2 e(2N) - e(N) from 4-8 and from 8-16 elements
+    // must agree, and the series gaps keep shrinking.
+    let runs: Vec<_> = [4, 8, 16].iter().map(|&n| paper_ff_exact(n, &[])).collect();
+    let (g1, g2) = (
+        series_gap(&runs[0].1, &runs[1].1),
+        series_gap(&runs[1].1, &runs[2].1),
     );
-    converging(
-        "tip_err_max",
-        &runs.iter().map(|m| m.tip_err_max).collect::<Vec<_>>(),
-    );
-    // Joint 1's err_max, a maximum over a ringing signal, still moves by a few percent
-    // between 4 and 8 elements (as the floating link's does): printed, not asserted.
-    let e1: Vec<f64> = runs.iter().map(|m| m.err_max[0]).collect();
-    println!("err_max_1 with 2, 4, 8 elements: {e1:?}");
+    let table = err_max_table(&runs);
+    for k in 0..3 {
+        println!(
+            "{}: err_max at 4, 8, 16 elements {:?}; series gap 4-8 {:.4e}, 8-16 {:.4e}",
+            NAMES[k], table[k], g1[k], g2[k]
+        );
+        assert!(g2[k] < 0.75 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
+    }
+    let e = &table[0];
+    let (lim_a, lim_b) = (2.0 * e[1] - e[0], 2.0 * e[2] - e[1]);
+    println!("joint 1 err_max limit: {lim_a:.5} from 4-8, {lim_b:.5} from 8-16 elements");
+    assert!(((lim_a - lim_b) / lim_b).abs() < 5e-3, "{e:?}");
 }
 
 #[test]
