@@ -1,13 +1,13 @@
 //! The physics' cost: one right-hand-side evaluation (mass matrix, bias, Cholesky solve) in the
 //! point form and the compiled form, its growth with the elements per link, the two forms of
 //! the foreshortening terms, floating against exact link kinematics, and one whole 0.6 s FF
-//! simulation of the paper arm.
+//! simulation of the paper arm, and the static solve of its initial state.
 //! `cargo bench --bench physics` (it ends with a table of one FF RHS against N_e).
 
 use criterion::Criterion;
 use flexsweep::arm::{Chain, CompiledChain, Nonlinear};
 use flexsweep::config::Config;
-use flexsweep::simulate::{cholesky_solve, RhsForm, Scenario};
+use flexsweep::simulate::{cholesky_solve, static_state, RhsForm, Scenario};
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
@@ -135,6 +135,26 @@ fn forms(c: &mut Criterion) {
     group.finish();
 }
 
+/// The initial state's static solve (`static_state`, src/arm/statics.rs) of the paper arm's FF
+/// chain at `q_start`, with floating-frame and with exact links: one Newton solve on the full
+/// load for the first, load steps of at most 0.5 rad of tip rotation for the second.
+/// `cargo bench --bench physics -- static`
+fn statics(c: &mut Criterion) {
+    let mut group = c.benchmark_group("static_state FF, full FE (4 elements)");
+    for kin in ["floating", "exact"] {
+        let sets: Vec<(String, String)> = (0..2)
+            .map(|i| (format!("arm.links.{i}.kinematics"), kin.to_string()))
+            .collect();
+        let s = paper(&sets);
+        let chain = Chain::new(&s.arm, &[true, true]);
+        let q0 = s.trajectory.q_start().to_vec();
+        group.bench_function(format!("ndof {}, {kin}", chain.ndof), |b| {
+            b.iter(|| black_box(static_state(black_box(&chain), &q0).expect("static state")))
+        });
+    }
+    group.finish();
+}
+
 fn simulation(c: &mut Criterion) {
     let mut group = c.benchmark_group("FF 0.6 s simulation");
     group.sample_size(10);
@@ -213,6 +233,7 @@ fn main() {
     rhs(&mut c);
     kinematics(&mut c);
     forms(&mut c);
+    statics(&mut c);
     simulation(&mut c);
     c.final_summary();
     elements_table();
