@@ -128,9 +128,16 @@ pub fn concatenate(
                 std::io::BufRead::read_line(&mut reader, &mut first).map_err(io(part))?;
                 let want = format!("{}\n", header.join(","));
                 if first != want {
+                    let found: Vec<String> = first
+                        .trim_end_matches(['\n', '\r'])
+                        .split(',')
+                        .map(str::to_string)
+                        .collect();
+                    let how = columns_differ(&found, header)
+                        .unwrap_or_else(|| "the same names, quoted differently".into());
                     return Err(StudyError::Parse {
                         path: part.clone(),
-                        message: "its header differs from this sweep's columns".into(),
+                        message: format!("its header differs from this sweep's columns: {how}"),
                     });
                 }
             }
@@ -140,6 +147,68 @@ pub fn concatenate(
         out.get_ref().sync_all().map_err(io(&tmp))?;
     }
     std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// How the columns `found` in a file differ from the columns `want` this binary writes, in
+/// words (`None` when they are the same): those missing, those it does not write, or the same
+/// set in another order. What `sweep run --resume` and `sweep merge` say before they refuse to
+/// mix rows of two layouts.
+pub fn columns_differ(found: &[String], want: &[String]) -> Option<String> {
+    if found == want {
+        return None;
+    }
+    let list = |v: Vec<&String>| {
+        v.iter()
+            .map(|c| format!("`{c}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let missing: Vec<&String> = want.iter().filter(|c| !found.contains(c)).collect();
+    let extra: Vec<&String> = found.iter().filter(|c| !want.contains(c)).collect();
+    let mut parts = vec![];
+    if !missing.is_empty() {
+        parts.push(format!("it lacks {}", list(missing)));
+    }
+    if !extra.is_empty() {
+        parts.push(format!(
+            "it has {} that this binary does not write",
+            list(extra)
+        ));
+    }
+    if parts.is_empty() {
+        parts.push(format!(
+            "its columns are in another order (this binary writes {})",
+            list(want.iter().collect())
+        ));
+    }
+    Some(parts.join("; "))
+}
+
+/// The header row of a CSV file.
+pub fn read_header(path: &Path) -> Result<Vec<String>, StudyError> {
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_path(path)
+        .map_err(csv_io(path))?;
+    let h = r.headers().map_err(csv_io(path))?;
+    Ok(h.iter().map(str::to_string).collect())
+}
+
+/// The number of fields of each row of a headerless row file (a chunk's), checked against
+/// `want`: `Some(n)` for the first row of another length.
+pub fn row_length_differs(path: &Path, want: usize) -> Result<Option<usize>, StudyError> {
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_path(path)
+        .map_err(csv_io(path))?;
+    for rec in r.records() {
+        let n = rec.map_err(csv_io(path))?.len();
+        if n != want {
+            return Ok(Some(n));
+        }
+    }
+    Ok(None)
 }
 
 /// The values that fall in one heatmap cell, combined as they arrive, and why others did not.

@@ -204,6 +204,23 @@ pub fn run_study(
                 reason: "its results belong to another config; use --force to replace them".into(),
             });
         }
+        // Written by another version of flexsweep (e.g. before domains.csv had
+        // `beyond_validity`): its rows are not this binary's and nothing here rewrites them.
+        for (name, want) in [
+            ("results.csv", run::results_header(plan)),
+            ("domains.csv", run::domains_header(plan)),
+        ] {
+            let path = dir.join(name);
+            if !path.exists() {
+                return Err(StudyRunError::Resume {
+                    dir: dir.clone(),
+                    reason: format!("{name} is missing; rerun with --force to replace the folder"),
+                });
+            }
+            if let Some(how) = study::columns_differ(&study::read_header(&path)?, &want) {
+                return Err(other_columns(dir, name, &how));
+            }
+        }
         let counts = count_rows(&dir.join("results.csv"))?;
         let mut report = StudyReport {
             points: points.len(),
@@ -231,6 +248,7 @@ pub fn run_study(
                 reason: "the journal belongs to another config, shard or chunk size".into(),
             });
         }
+        let mut recorded = vec![];
         for line in lines {
             // a torn last line (a crash while appending) is simply not done
             if let Some(c) = line
@@ -241,8 +259,13 @@ pub fn run_study(
                 if rp.exists() && dp.exists() {
                     done.insert(c);
                 }
+            } else if let Some(rest) = line.strip_prefix("columns ") {
+                if let Some((name, cols)) = rest.split_once(' ') {
+                    recorded.push((name.to_string(), cols.to_string()));
+                }
             }
         }
+        check_chunk_columns(plan, dir, &partial, &recorded, &done)?;
     } else {
         if options.force || options.resume {
             let _ = std::fs::remove_dir_all(&partial);
@@ -265,6 +288,10 @@ pub fn run_study(
                 source,
             })?;
         writeln!(j, "{header}")?;
+        // The row layout, so that a resume by another version of flexsweep finds out.
+        for (name, cols) in chunk_columns(plan) {
+            writeln!(j, "columns {name} {cols}")?;
+        }
         j.sync_all()?;
     }
     let resumed_chunks = done.len();
@@ -334,6 +361,65 @@ pub fn run_study(
     write_manifest(plan, &report, &engine.describe(), shard, dir)?;
     let _ = std::fs::remove_dir_all(&partial);
     Ok(report)
+}
+
+/// The refusal to continue a folder whose file `name` has other columns than this binary's.
+fn other_columns(dir: &Path, name: &str, how: &str) -> StudyRunError {
+    StudyRunError::Resume {
+        dir: dir.to_path_buf(),
+        reason: format!(
+            "{name} was written by another version of flexsweep with other columns ({how}); \
+             its rows cannot be continued or mixed with this binary's: rerun with --force to \
+             replace the folder"
+        ),
+    }
+}
+
+/// The columns of each chunk row file, as the journal records them (`columns NAME a,b,c`).
+fn chunk_columns(plan: &Plan) -> [(&'static str, String); 2] {
+    [
+        ("results.csv", run::results_header(plan).join(",")),
+        ("domains.csv", run::domains_header(plan).join(",")),
+    ]
+}
+
+/// Before a resume appends to the chunks of an interrupted run: their columns must be this
+/// binary's. A journal that records them (`recorded`) is compared name by name; one that does
+/// not (an older binary's) by the number of fields of every row of the chunks done.
+fn check_chunk_columns(
+    plan: &Plan,
+    dir: &Path,
+    partial: &Path,
+    recorded: &[(String, String)],
+    done: &std::collections::BTreeSet<usize>,
+) -> Result<(), StudyRunError> {
+    let split = |s: &str| s.split(',').map(str::to_string).collect::<Vec<_>>();
+    for (i, (name, cols)) in chunk_columns(plan).iter().enumerate() {
+        let want = split(cols);
+        if let Some((_, found)) = recorded.iter().find(|(n, _)| n == name) {
+            if let Some(how) = study::columns_differ(&split(found), &want) {
+                return Err(other_columns(dir, name, &how));
+            }
+            continue;
+        }
+        for &c in done {
+            let (rp, dp) = study::chunk_paths(partial, c);
+            let path = if i == 0 { rp } else { dp };
+            if let Some(n) = study::row_length_differs(&path, want.len())? {
+                let how = format!(
+                    "its rows in {} have {n} fields, this binary writes {}: {}",
+                    path.display(),
+                    want.len(),
+                    want.iter()
+                        .map(|c| format!("`{c}`"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+                return Err(other_columns(dir, name, &how));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Counts read back from a results.csv (after a resume, part of the work ran earlier).
