@@ -441,10 +441,14 @@ fn run_simulate(
                 let mut results = ctx
                     .run(std::slice::from_ref(&job))
                     .map_err(Failure::runtime)?;
-                match results.pop() {
+                let run = match results.pop() {
                     Some(r) => r.to_model_run(&job),
                     None => return Err(Failure::runtime("the GPU returned no result")),
+                };
+                if let Some(what) = f32_untrusted(&run) {
+                    eprintln!("{}", f32_note(m, what));
                 }
+                run
             }
             None => scenario.simulate(m, record).map_err(Failure::runtime)?,
         };
@@ -476,6 +480,25 @@ fn run_simulate(
         eprintln!("figures written to {}", path.display());
     }
     Ok(())
+}
+
+/// Why a GPU (f32) run is not to be taken as the f64 result: it diverged or went beyond the
+/// model's validity, where the arm is chaotic and f32 and f64 differ (the rule by which
+/// `sweep run` redoes such runs on the CPU).
+fn f32_untrusted(run: &flexsweep::simulate::ModelRun) -> Option<&'static str> {
+    match (&run.outcome, &run.metrics) {
+        (flexsweep::simulate::Outcome::Diverged { .. }, _) => Some("diverged"),
+        (_, Some(m)) if m.beyond_validity => Some("went beyond validity"),
+        _ => None,
+    }
+}
+
+/// The one-line note `simulate` prints for such a run.
+fn f32_note(model: &str, what: &str) -> String {
+    format!(
+        "note: model {model} ran on the GPU in f32 and {what}: there f32 and f64 differ \
+         (`sweep run` redoes such runs on the CPU); for the f64 result use --backend cpu"
+    )
 }
 
 fn parse_sets(sets: &[String]) -> Result<Vec<(String, String)>, Failure> {

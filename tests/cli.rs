@@ -380,3 +380,98 @@ fn a_closed_pipe_ends_the_output_quietly_with_exit_0() {
         );
     }
 }
+
+/// Whether a GPU adapter (lavapipe included) is there; without one the GPU tests print a skip
+/// line, and with SWEEP_REQUIRE_GPU=1 its absence is a failure (as in tests/gpu.rs).
+fn gpu_or_skip() -> bool {
+    match flexsweep::backend::gpu::GpuContext::new(true) {
+        Ok(_) => true,
+        Err(e) => {
+            if std::env::var("SWEEP_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("SWEEP_REQUIRE_GPU=1 but no GPU adapter: {e}");
+            }
+            eprintln!("skipped: no GPU adapter ({e})");
+            false
+        }
+    }
+}
+
+/// The models of a metrics table whose run diverged or went beyond validity.
+fn untrusted_models(table: &str) -> Vec<String> {
+    let mut out = vec![];
+    let mut model = None;
+    for line in table.lines() {
+        if let Some(rest) = line.strip_prefix("model ") {
+            model = rest.split_whitespace().next().map(str::to_string);
+        } else if line.contains("DIVERGED") || line.contains("BEYOND VALIDITY") {
+            if let Some(m) = model.take() {
+                out.push(m);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn simulate_on_the_gpu_notes_runs_that_f32_does_not_decide() {
+    // A heavy payload at vm 2.7 (sweeps/payload.toml): the flexible runs bend past validity or
+    // run away, where `sweep run` takes the CPU's f64 run instead of the f32 kernel's.
+    // `simulate --backend gpu` has one run per model and nothing to redo: it says so.
+    if !gpu_or_skip() {
+        return;
+    }
+    let point = [
+        "--set",
+        "trajectory.vm=2.7",
+        "--set",
+        "arm.payload_ratio=0.5",
+    ];
+    let args = |backend| {
+        let mut a = vec!["simulate", "sweeps/payload.toml", "--backend", backend];
+        a.extend(point);
+        a
+    };
+    let o = sweep(&args("gpu"));
+    let (stdout, stderr) = text(&o);
+    println!("{stdout}{stderr}");
+    assert!(o.status.success(), "{stderr}");
+    let flagged = untrusted_models(&stdout);
+    assert!(!flagged.is_empty(), "no run beyond validity: {stdout}");
+    let notes: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("ran on the GPU in f32"))
+        .collect();
+    // One note per such model, one line each, naming it and the way to the f64 result.
+    assert_eq!(notes.len(), flagged.len(), "{stderr}");
+    for m in &flagged {
+        let note = notes
+            .iter()
+            .find(|l| l.starts_with(&format!("note: model {m} ")))
+            .unwrap_or_else(|| panic!("no note for {m}: {stderr}"));
+        assert!(
+            note.contains("--backend cpu") && note.contains("f64"),
+            "{note}"
+        );
+    }
+    // The rigid model is within validity on the GPU too: no note for it.
+    assert!(!flagged.contains(&"RR".to_string()));
+    // The CPU path is the f64 result: no note.
+    let o = sweep(&args("cpu"));
+    let (stdout_cpu, stderr_cpu) = text(&o);
+    assert!(o.status.success(), "{stderr_cpu}");
+    assert!(!stderr_cpu.contains("ran on the GPU"), "{stderr_cpu}");
+    println!(
+        "flagged on the GPU {flagged:?}, on the CPU {:?}",
+        untrusted_models(&stdout_cpu)
+    );
+    // A point within validity on the GPU (the paper's, 2 modes, links 10 x stiffer): no note.
+    let mut a = vec!["simulate", "sweeps/paper.toml", "--backend", "gpu"];
+    a.extend(FAST);
+    a.extend(["--set", "arm.links.0.E=2e12", "--set", "arm.links.1.E=2e12"]);
+    let o = sweep(&a);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stdout.matches("defl_ratio_max").count() == 3, "{stdout}");
+    assert!(untrusted_models(&stdout).is_empty(), "{stdout}");
+    assert!(!stderr.contains("ran on the GPU"), "{stderr}");
+}
