@@ -254,16 +254,13 @@ impl Discrete {
         }
         (&t + t.transpose()) * 0.5
     }
-    /// Plain Newton on the full load from `e`: `None` if it does not converge to 1e-9 of `P`.
+    /// Plain Newton on the full load from `e`: `None` unless the residual falls below 1e-9 of
+    /// the forces at play (`max(P, |K e|)`, the solver's test).
     fn newton(&self, mut e: DVector<f64>) -> Option<DVector<f64>> {
         for _ in 0..100 {
             let r = self.residual(&e);
-            if r.amax()
-                <= 1e-9
-                    * self
-                        .p
-                        .max((&self.k.view((1, 1), (e.len(), e.len())) * &e).amax())
-            {
+            let ke = self.k.view((1, 1), (e.len(), e.len())) * &e;
+            if r.amax() <= 1e-9 * self.p.max(ke.amax()) {
                 return Some(e);
             }
             let de = self.tangent(&e).lu().solve(&(-r))?;
