@@ -2,7 +2,9 @@
 //! elastica of a clamped cantilever under a vertical dead tip load, solved here by shooting on
 //! the root curvature with a fixed-step RK4, with no finite elements and no Newton on a mesh.
 //! Then the equilibria the shooting finds besides the natural one (the curled ones) against
-//! the one the static solver picks.
+//! the one the static solver picks: the solver's is the natural branch, of the lowest energy;
+//! one curled equilibrium (a loop) is stable, so the solver's positive-definite check does not
+//! tell it from the natural one, and it is the load steps that keep the solver off it.
 
 use flexsweep::arm::Chain;
 use flexsweep::config::Config;
@@ -142,6 +144,11 @@ fn all_equilibria(k: f64, scan: usize) -> Vec<Shot> {
         .collect()
 }
 
+/// The loop: the link rises first (`phi'(0) < 0`), turns over and hangs its tip down.
+fn is_loop(s: &Shot) -> bool {
+    s.a < 0.0 && s.tip_rotation < -FRAC_PI_2
+}
+
 fn is_natural(s: &Shot) -> bool {
     s.min_curvature >= -1e-9 && s.max_rotation < FRAC_PI_2
 }
@@ -172,9 +179,9 @@ fn config(text: &str) -> Config {
     Config::from_toml_str(text, "test.toml", Path::new("sweeps"), &[]).unwrap()
 }
 
-/// A horizontal cantilever of `EI = 1 N m^2`, `L = 1 m`, near-massless (`rho A = 1e-8 kg/m`,
-/// `2e-8` of the payload's weight at `k = 5`), with a payload of weight `P = k EI / L^2` at
-/// its tip (as tests/exact.rs builds it).
+/// A horizontal cantilever of `EI = 1 N m^2`, `L = 1 m`, near-massless (`rho A = 1e-8 kg/m`:
+/// its weight is 5e-9 of the payload's at `k = 20`, less above), with a payload of weight
+/// `P = k EI / L^2` at its tip (as tests/exact.rs builds it).
 fn elastica_chain(k: f64, elements: usize) -> Chain {
     let link_mass = 1e-6 * 1e-2 * 1.0;
     let payload = k / 9.81;
@@ -234,7 +241,7 @@ impl Discrete {
         let ke = &self.k * DVector::from_column_slice(&x);
         DVector::from_iterator(e.len(), (1..x.len()).map(|i| ke[i] + g[i]))
     }
-    /// Bending energy and the payload's potential (the link's own weight, 1e-9 of it, left out).
+    /// Bending energy and the payload's potential (the link's own weight left out), J.
     fn energy(&self, e: &DVector<f64>) -> f64 {
         let x = self.x(e);
         let tip = self.chain.tip_and_deflections(&x, &mut [0.0]);
@@ -381,7 +388,13 @@ fn the_static_solve_picks_the_natural_branch_of_lowest_energy() {
             );
             assert!((-tc.y - c.down).abs() < 1e-2, "k={k}: {tc:?} vs {c:?}");
             assert!(ecurl > energy + 1.0, "k={k}: {ecurl} vs {energy}");
-            stable_curls += usize::from(eig > 0.0);
+            if eig > 0.0 {
+                assert!(
+                    is_loop(c),
+                    "k={k}: a stable curl that is not the loop: {c:?}"
+                );
+                stable_curls += 1;
+            }
         }
         // One of them, the loop (the link rises, turns over and hangs its tip down), has a
         // positive definite tangent: a stable equilibrium that the solver's positive-definite
@@ -389,23 +402,27 @@ fn the_static_solve_picks_the_natural_branch_of_lowest_energy() {
         assert_eq!(stable_curls, 1, "k={k}");
     }
     // Newton on the full load from the undeformed state, without load steps, lands on that
-    // loop at k = 20 on 16 elements: what the load steps are for.
-    let (k, d) = (20.0, Discrete::new(20.0, 16));
-    let e = d
-        .newton(DVector::zeros(32))
-        .expect("plain Newton converges here");
-    let tip = d.chain.tip_and_deflections(&d.x(&e), &mut [0.0]);
-    let lp = all_equilibria(k, 2000)
-        .into_iter()
-        .find(|c| c.a < 0.0 && c.tip_rotation < -FRAC_PI_2)
-        .unwrap();
-    println!(
-        "k = 20, plain Newton from e = 0: tip ({:.5}, {:.5}), energy {:.4}, the loop's {:.4}",
-        tip.x,
-        tip.y,
-        d.energy(&e),
-        lp.energy
-    );
-    assert!((-tip.y - lp.down).abs() < 1e-3 && d.smallest_eigenvalue(&e) > 0.0);
-    assert!(d.energy(&e) > natural(k).energy + 1.0);
+    // loop at k = 20 on 16 elements and at k = 50 on 8: what the load steps are for.
+    for (k, elements) in [(20.0, 16), (50.0, 8)] {
+        let d = Discrete::new(k, elements);
+        let e = d
+            .newton(DVector::zeros(2 * elements))
+            .expect("plain Newton converges here");
+        let tip = d.chain.tip_and_deflections(&d.x(&e), &mut [0.0]);
+        let lp = all_equilibria(k, 2000).into_iter().find(is_loop).unwrap();
+        println!(
+            "k = {k}, {elements} elements, plain Newton from e = 0: tip ({:.5}, {:.5}), \
+             energy {:.4}, the loop's {:.4}",
+            tip.x,
+            tip.y,
+            d.energy(&e),
+            lp.energy
+        );
+        assert!((-tip.y - lp.down).abs() < 1e-3 && d.smallest_eigenvalue(&e) > 0.0);
+        assert!(d.energy(&e) > natural(k).energy + 1.0);
+        // The solver's own answer on that mesh is still the natural one.
+        let x = static_state(&d.chain, &[0.0]).unwrap();
+        let t = d.chain.tip_and_deflections(&x, &mut [0.0]);
+        assert!(t.x > 0.0 && (-t.y - natural(k).down).abs() < 1e-3, "{t:?}");
+    }
 }
