@@ -150,9 +150,12 @@ pub fn equilibrium(chain: &Chain, q: &[f64]) -> Result<Vec<f64>, StaticError> {
             };
             e += de;
         }
-        // Only a stable equilibrium (positive definite tangent) is the arm's: Newton from far
-        // can land on an unstable branch (a cantilever curled past its load), and then a
-        // smaller load step from the last equilibrium follows the stable one.
+        // Only a stable equilibrium (positive definite tangent) is accepted, and then a
+        // smaller load step from the last equilibrium is tried. This check alone does not pick
+        // the natural branch: a cantilever curled into a loop that hangs its tip down is
+        // stable too (tests/statics.rs finds one at P L^2/EI = 20, 50, 100), and plain Newton
+        // from e = 0 on the full load can land on it. The load steps (MAX_TURN) keep Newton
+        // on the branch that starts at the undeformed state.
         if converged {
             set(&mut x, &e);
             converged = tangent(&mut x, lambda, &mut gravity).cholesky().is_some();
