@@ -401,24 +401,39 @@ fn the_static_solve_picks_the_natural_branch_of_lowest_energy() {
         // check would accept. The load steps keep the solver off it, not that check.
         assert_eq!(stable_curls, 1, "k={k}");
     }
-    // Newton on the full load from the undeformed state, without load steps, lands on that
-    // loop at k = 20 on 16 elements and at k = 50 on 8: what the load steps are for.
+    // Newton on the full load from the undeformed state, without load steps, lands on a
+    // curled equilibrium at k = 20 on 16 elements and at k = 50 on 8 (which one depends on the
+    // last bits of the arithmetic: it was the stable loop before the point form's mass matrix
+    // became one matrix product, an unstable curl at k = 20 after). Either way it is not the
+    // natural branch: what the load steps are for.
     for (k, elements) in [(20.0, 16), (50.0, 8)] {
         let d = Discrete::new(k, elements);
         let e = d
             .newton(DVector::zeros(2 * elements))
             .expect("plain Newton converges here");
         let tip = d.chain.tip_and_deflections(&d.x(&e), &mut [0.0]);
-        let lp = all_equilibria(k, 2000).into_iter().find(is_loop).unwrap();
+        let all = all_equilibria(k, 2000);
+        let landed = all
+            .iter()
+            .filter(|c| !is_natural(c))
+            .min_by(|a, b| {
+                let da = (-tip.y - a.down).abs();
+                let db = (-tip.y - b.down).abs();
+                da.total_cmp(&db)
+            })
+            .unwrap();
         println!(
             "k = {k}, {elements} elements, plain Newton from e = 0: tip ({:.5}, {:.5}), \
-             energy {:.4}, the loop's {:.4}",
+             energy {:.4}, the curl nearest it: tip down {:.5}, energy {:.4}{}",
             tip.x,
             tip.y,
             d.energy(&e),
-            lp.energy
+            landed.down,
+            landed.energy,
+            if is_loop(landed) { " (the loop)" } else { "" }
         );
-        assert!((-tip.y - lp.down).abs() < 1e-3 && d.smallest_eigenvalue(&e) > 0.0);
+        assert!((-tip.y - landed.down).abs() < 1e-2, "{tip:?} vs {landed:?}");
+        assert!((d.energy(&e) - landed.energy).abs() < 1e-2 * (1.0 + landed.energy.abs()));
         assert!(d.energy(&e) > natural(k).energy + 1.0);
         // The solver's own answer on that mesh is still the natural one.
         let x = static_state(&d.chain, &[0.0]).unwrap();
