@@ -651,6 +651,9 @@ fn accumulate(
 /// and `J_w^T J_w` is one matrix product (nalgebra's `gemm`, which hands it to matrixmultiply's
 /// blocked, vectorised kernel). A rank-2 update per point costs the same arithmetic but runs
 /// several times slower at 8 or more elements, where it was most of the RHS.
+/// Up to this many columns [`Gram`] forms its product with plain loops.
+const SMALL_GRAM: usize = 8;
+
 #[derive(Debug, Clone, Default)]
 struct Gram {
     /// `J_w`, column-major: `stride` rows (two per mass point) by the link's active columns
@@ -699,11 +702,29 @@ impl Gram {
             return;
         }
         // Both operands have unit row stride: J_w is a view of `used` rows of its buffer.
-        let j =
-            DMatrixView::from_slice_with_strides(&self.rows[..(n - 1) * st + used], used, n, 1, st);
-        let jt = DMatrixView::from_slice(&self.rows_t[..n * used], n, used);
-        let mut p = DMatrixViewMut::from_slice(&mut self.prod[..n * n], n, n);
-        p.gemm(1.0, &jt, &j, 0.0);
+        if n <= SMALL_GRAM {
+            // A few columns (modal links): plain loops over the upper triangle beat gemm's set-up.
+            let prod = &mut self.prod[..n * n];
+            prod.fill(0.0);
+            for row in self.rows_t[..n * used].chunks_exact(n) {
+                for (ib, &vb) in row.iter().enumerate() {
+                    for (ia, &va) in row[..=ib].iter().enumerate() {
+                        prod[ia + ib * n] += va * vb;
+                    }
+                }
+            }
+        } else {
+            let j = DMatrixView::from_slice_with_strides(
+                &self.rows[..(n - 1) * st + used],
+                used,
+                n,
+                1,
+                st,
+            );
+            let jt = DMatrixView::from_slice(&self.rows_t[..n * used], n, used);
+            let mut p = DMatrixViewMut::from_slice(&mut self.prod[..n * n], n, n);
+            p.gemm(1.0, &jt, &j, 0.0);
+        }
         for (ib, &b) in active.iter().enumerate() {
             for (ia, &a) in active[..=ib].iter().enumerate() {
                 // upper triangle, stored at (min, max) as add_rotary does
