@@ -6,8 +6,10 @@
 // per-link call sequences (links_*, with literal arguments) and the Cholesky solve (unrolled
 // for small systems), fn wgsl_tables the table binding. So every loop bound and every index into a private array is a
 // compile-time constant once the calls are inlined, and the compiler unrolls the loops and
-// keeps the arrays in registers; only the time loop and the mass-point loops of point-form
-// links (full FE with foreshortening) stay loops: a compiled link (cl_link) has none.
+// keeps the arrays in registers; only the time loop, the mass-point loops of point-form
+// links (full FE with foreshortening, or any link of a chain with an exact link) and the
+// element loops of exact links (ex_link, ex_td_link) stay loops: a compiled link (cl_link)
+// has none.
 //
 // Buffers are struct-of-arrays, `[field][job]`: consecutive invocations read consecutive
 // words. The persisted state is read into registers (`y`, ..., `sr`, `si`) once per dispatch
@@ -99,6 +101,15 @@ var<private> cl_qe: array<f32, K_DIM3_SZ>;
 var<private> cl_u2: f32;
 var<private> cl_uved: f32;
 var<private> cl_wedved: f32;
+// Scratch of an exact link (ex_link): per Gauss point of the element (cos, sin) theta and
+// theta_dot; the local Jacobian of the element's start and of the current point.
+var<private> ex_c: array<f32, EX_GAUSS>;
+var<private> ex_s: array<f32, EX_GAUSS>;
+var<private> ex_td: array<f32, EX_GAUSS>;
+var<private> ex_jbx: array<f32, K_DOF_SZ>;
+var<private> ex_jby: array<f32, K_DOF_SZ>;
+var<private> ex_jx: array<f32, K_DOF_SZ>;
+var<private> ex_jy: array<f32, K_DOF_SZ>;
 // Per-job reals of the stage loop, read from `params` once per dispatch (load_params).
 var<private> pj_g: f32;
 var<private> pj_traj_t_f: f32;
@@ -404,6 +415,148 @@ fn mb_link_end(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u
         mb_phi += slope;
         mb_phid += sloped;
     }
+    let tip_inertia = tab(base + L_TIP_INERTIA);
+    if (tip_inertia > 0.0) {
+        add_rotary(ndof, i, nq, e_end, tip_inertia);
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn ex_integrand must change together
+// Add k times the integrands of position (cos, sin), velocity (-sin, cos) theta_dot and
+// velocity-product acceleration -(cos, sin) theta_dot^2 to pva = [p, v, a].
+fn ex_integrand(k: f32, c: f32, sn: f32, td: f32, pva: ptr<function, array<f32, 6>>) {
+    (*pva)[0] += k * c;
+    (*pva)[1] += k * sn;
+    (*pva)[2] -= k * sn * td;
+    (*pva)[3] += k * c * td;
+    let t2 = k * td * td;
+    (*pva)[4] -= c * t2;
+    (*pva)[5] -= sn * t2;
+}
+
+// GPU twin: src/backend/twin.rs fn ex_compose must change together
+// Jacobian rows (into jx, jy) and a_c of a point of an exact link given in the link's base
+// frame by pva and the local Jacobian ex_jx, ex_jy (chain.rs Frame::compose).
+fn ex_compose(ndof: u32, dim: u32, e_off: u32, pva: array<f32, 6>) -> vec2<f32> {
+    let c = mb_c;
+    let sn = mb_sn;
+    let rpx = c * pva[0] - sn * pva[1];
+    let rpy = sn * pva[0] + c * pva[1];
+    let rvx = c * pva[2] - sn * pva[3];
+    let rvy = sn * pva[2] + c * pva[3];
+    for (var kk = 0u; kk < ndof; kk++) {
+        jx[kk] = jox[kk] - rpy * a_phi[kk];
+        jy[kk] = joy[kk] + rpx * a_phi[kk];
+    }
+    for (var a = 0u; a < dim; a++) {
+        let dx = ex_jx[a];
+        let dy = ex_jy[a];
+        jx[e_off + a] += c * dx - sn * dy;
+        jy[e_off + a] += sn * dx + c * dy;
+    }
+    let phid = mb_phid;
+    let ax = mb_acox - phid * phid * rpx - 2.0 * phid * rvy + c * pva[4] - sn * pva[5];
+    let ay = mb_acoy - phid * phid * rpy + 2.0 * phid * rvx + sn * pva[4] + c * pva[5];
+    return vec2<f32>(ax, ay);
+}
+
+// GPU twin: src/backend/twin.rs fn ex_link must change together
+// An exact link's Gauss points and tip into M and the bias, after mb_link_begin (exact.rs
+// fn visit composed by chain.rs), then what mb_link_end does after the tip. `ex_off` is the
+// link's exact block (EX_*), `n_el` its elements: the element loop is the only loop whose
+// trip count is not a structure constant of the inner code.
+fn ex_link(rigid: bool, ndof: u32, i: u32, base_off: u32, ex_off: u32, dim: u32, e_off: u32, n_el: u32) {
+    let nq = K_NQ;
+    let base = tb + base_off;
+    let ex = tb + ex_off;
+    let g = pj_g;
+    let e_end = e_off + dim;
+    let hh = tab(ex + EX_H);
+    let rho_h = tab(ex + EX_RHO_H);
+    for (var a = 0u; a < dim; a++) {
+        ex_jbx[a] = 0.0;
+        ex_jby[a] = 0.0;
+    }
+    // [p, v, a] of the element's start
+    var b = array<f32, 6>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (var el = 0u; el < n_el; el++) {
+        let rows = ex + EX_ROWS + el * EX_GAUSS * dim;
+        for (var q = 0u; q < EX_GAUSS; q++) {
+            var th = 0.0;
+            var thd = 0.0;
+            for (var a = 0u; a < dim; a++) {
+                let r = tab(rows + q * dim + a);
+                th += r * coord(rigid, e_off + a);
+                thd += r * vel(rigid, e_off + a);
+            }
+            let cs = sin_cos(th);
+            ex_c[q] = cs.y;
+            ex_s[q] = cs.x;
+            ex_td[q] = thd;
+        }
+        for (var p = 0u; p < EX_GAUSS; p++) {
+            var pva = b;
+            for (var a = 0u; a < dim; a++) {
+                ex_jx[a] = ex_jbx[a];
+                ex_jy[a] = ex_jby[a];
+            }
+            for (var q = 0u; q < EX_GAUSS; q++) {
+                let k = hh * tab(ex + EX_A + p * EX_GAUSS + q);
+                ex_integrand(k, ex_c[q], ex_s[q], ex_td[q], &pva);
+                let kx = -k * ex_s[q];
+                let ky = k * ex_c[q];
+                for (var a = 0u; a < dim; a++) {
+                    let r = tab(rows + q * dim + a);
+                    ex_jx[a] += kx * r;
+                    ex_jy[a] += ky * r;
+                }
+            }
+            let av = ex_compose(ndof, dim, e_off, pva);
+            let dm = rho_h * tab(ex + EX_W + p);
+            accumulate(ndof, i, nq, e_end, dm, av.x, av.y + g);
+        }
+        for (var q = 0u; q < EX_GAUSS; q++) {
+            let k = hh * tab(ex + EX_W + q);
+            ex_integrand(k, ex_c[q], ex_s[q], ex_td[q], &b);
+            let kx = -k * ex_s[q];
+            let ky = k * ex_c[q];
+            for (var a = 0u; a < dim; a++) {
+                let r = tab(rows + q * dim + a);
+                ex_jbx[a] += kx * r;
+                ex_jby[a] += ky * r;
+            }
+        }
+    }
+    // The tip: its point mass, and the origin of the next link (carry J and a_c).
+    for (var a = 0u; a < dim; a++) {
+        ex_jx[a] = ex_jbx[a];
+        ex_jy[a] = ex_jby[a];
+    }
+    let av = ex_compose(ndof, dim, e_off, b);
+    let tip_mass = tab(base + L_TIP_MASS);
+    if (tip_mass > 0.0) {
+        accumulate(ndof, i, nq, e_end, tip_mass, av.x, av.y + g);
+    }
+    mb_acox = av.x;
+    mb_acoy = av.y;
+    let n_active = i + 1u + e_end - nq;
+    for (var ia = 0u; ia < n_active; ia++) {
+        let kk = active_column(ia, i, nq);
+        jox[kk] = jx[kk];
+        joy[kk] = jy[kk];
+    }
+    // The tip slope theta(L): the tip-slope row after the (only) tip record.
+    let row = base + L_HEAD + link_record(dim);
+    var slope = 0.0;
+    var sloped = 0.0;
+    for (var kk = 0u; kk < dim; kk++) {
+        let r = tab(row + kk);
+        slope += r * coord(rigid, e_off + kk);
+        sloped += r * vel(rigid, e_off + kk);
+        a_phi[e_off + kk] = r;
+    }
+    mb_phi += slope;
+    mb_phid += sloped;
     let tip_inertia = tab(base + L_TIP_INERTIA);
     if (tip_inertia > 0.0) {
         add_rotary(ndof, i, nq, e_end, tip_inertia);
@@ -982,6 +1135,44 @@ fn td_link(rigid: bool, i: u32, base_off: u32, dim: u32, e_off: u32, n_points: u
     td_phi += slope;
     if (!rigid) {
         defl[i] = w;
+    }
+}
+
+// GPU twin: src/backend/twin.rs fn ex_td_link must change together
+// td_link of an exact link: its tip r(L) = int_0^L (cos theta, sin theta) by the Gauss rule
+// of each element (exact.rs fn tip_position); the deflection is its y.
+fn ex_td_link(rigid: bool, i: u32, base_off: u32, ex_off: u32, dim: u32, e_off: u32, n_el: u32) {
+    let base = tb + base_off;
+    let ex = tb + ex_off;
+    td_phi += coord(rigid, i);
+    let tip = base + L_HEAD;
+    let rec = link_record(dim);
+    let hh = tab(ex + EX_H);
+    var px = 0.0;
+    var py = 0.0;
+    for (var el = 0u; el < n_el; el++) {
+        let rows = ex + EX_ROWS + el * EX_GAUSS * dim;
+        for (var q = 0u; q < EX_GAUSS; q++) {
+            var th = 0.0;
+            for (var a = 0u; a < dim; a++) {
+                th += tab(rows + q * dim + a) * coord(rigid, e_off + a);
+            }
+            let cs = sin_cos(th);
+            let kq = hh * tab(ex + EX_W + q);
+            px += kq * cs.y;
+            py += kq * cs.x;
+        }
+    }
+    let cs = sin_cos(td_phi);
+    td_ox += cs.y * px - cs.x * py;
+    td_oy += cs.x * px + cs.y * py;
+    var slope = 0.0;
+    for (var a = 0u; a < dim; a++) {
+        slope += tab(tip + rec + a) * coord(rigid, e_off + a);
+    }
+    td_phi += slope;
+    if (!rigid) {
+        defl[i] = py;
     }
 }
 

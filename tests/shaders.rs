@@ -58,6 +58,23 @@ fn structures() -> Vec<(String, Structure)> {
         (paper_with(&with(&[("actuation.mode", "prescribed")])), "FF"),
         (paper_with(&[("actuation.mode", "prescribed")]), "RR"),
         (paper_with(&[]), "FF"),
+        // exact links: full FE, modal prescribed, one exact beside a floating link
+        (
+            paper_with(&[
+                ("arm.links.0.kinematics", "exact"),
+                ("arm.links.1.kinematics", "exact"),
+            ]),
+            "FF",
+        ),
+        (
+            paper_with(&with(&[
+                ("arm.links.0.kinematics", "exact"),
+                ("arm.links.1.kinematics", "exact"),
+                ("actuation.mode", "prescribed"),
+            ])),
+            "FF",
+        ),
+        (paper_with(&[("arm.links.1.kinematics", "exact")]), "RF"),
     ];
     cases
         .iter()

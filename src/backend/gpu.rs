@@ -66,8 +66,8 @@
 
 use super::packed::{
     wgsl_prelude, wgsl_structure, wgsl_tables, JobHeader, Packed, Structure, TableBinding,
-    CHOLESKY_UNROLL_MAX, FORM_COMPILED, H_TABLE_BASE, H_WORDS, I_CANARY, I_LEN, I_STATUS,
-    MAX_SEGMENTS, MODE_PRESCRIBED, OUT_RUNNING, P_LEN, RIGID_SLOT, S_LEN, WORKGROUP_SIZE,
+    CHOLESKY_UNROLL_MAX, FORM_COMPILED, FORM_EXACT, H_TABLE_BASE, H_WORDS, I_CANARY, I_LEN,
+    I_STATUS, MAX_SEGMENTS, MODE_PRESCRIBED, OUT_RUNNING, P_LEN, RIGID_SLOT, S_LEN, WORKGROUP_SIZE,
     WORKGROUP_SIZE_CPU,
 };
 use super::twin::SimState;
@@ -880,7 +880,10 @@ fn loop_iterations_per_eval(h: &JobHeader) -> u64 {
     let mut it = 20u64;
     for slot in (0..nq).chain(RIGID_SLOT..RIGID_SLOT + nq) {
         // A compiled link has no mass-point loop: all its loops have constant trip counts.
-        if h.link_form[slot] != FORM_COMPILED {
+        // An exact link has its element loop, and (counted too) the Gauss points in it.
+        if h.link_form[slot] == FORM_EXACT {
+            it += 8 * (h.link_curv[slot] / 2) as u64;
+        } else if h.link_form[slot] != FORM_COMPILED {
             it += h.link_points[slot] as u64;
         }
         it += 2;
@@ -909,6 +912,16 @@ fn loop_iterations_per_eval_generic(h: &JobHeader) -> u64 {
                 it += 2 * fs * d1 * d1 * d1 * d1 + 12 * d1 * d1 + 4 * accumulate;
                 continue;
             }
+            if h.link_form[slot0 + i] == FORM_EXACT {
+                // ex_link: per element the Gauss points' theta, each point's quadratures,
+                // composition and accumulation, the element's end; then the tip.
+                let n_el = (h.link_curv[slot0 + i] / 2) as u64;
+                let d1 = dim + 1;
+                let compose = ndof + 1 + d1;
+                let point = 7 * d1 + 6 + compose + accumulate;
+                it += n_el * (1 + 12 * d1 + 6 * point) + compose + 2 * accumulate + 3 * d1 + na;
+                continue;
+            }
             let point = 4 * (dim + 1) + 2 * fs * (dim + 1) * (dim + 1) + 2 * (ndof + 1);
             it += (np + 1) * (point + accumulate) + 2 * accumulate + 2 * (na + dim + 2);
         }
@@ -920,6 +933,10 @@ fn loop_iterations_per_eval_generic(h: &JobHeader) -> u64 {
     for i in 0..h.n_joints as usize {
         let dim = h.link_dim[i] as u64;
         observe += 4 * (dim + 1) * (dim + 2) + (h.link_curv[i] as u64 + 1) * (dim + 1);
+        if h.link_form[i] == FORM_EXACT {
+            // ex_td_link: theta at every Gauss point
+            observe += (h.link_curv[i] as u64 / 2) * 6 * (dim + 2);
+        }
     }
     let eval = 8 * (n + 1)
         + (nq + 1) * (nq + 2)

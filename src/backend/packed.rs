@@ -15,7 +15,9 @@
 //!   S(dim*dim) if foreshortening]`, the tip record in the same format, the tip-slope row (dim),
 //!   the stiffness matrix (dim*dim, row-major) and the curvature rows (n_curv * dim); then,
 //!   for a link whose form is [`FORM_COMPILED`] (the CPU's `compiled.rs` choice: every link
-//!   but full FE with foreshortening), its invariant block at `link_inv` (fn `push_invariants`).
+//!   but full FE with foreshortening), its invariant block at `link_inv` (fn `push_invariants`);
+//!   for a geometrically exact link ([`FORM_EXACT`]: no mass-point records, `n_points = 0`),
+//!   its block of quadrature tables and `theta` rows at `link_inv` (fn `push_exact`).
 //!
 //! The WGSL side reads the same offsets: [`wgsl_prelude`] writes them as WGSL `const`s that
 //! are prepended to `shaders/arm_rk4.wgsl`, so there is one source of truth. The kernel is
@@ -35,9 +37,11 @@
 //! f32 could not do reliably. A sentinel segment (no steps) after the last gives the piece for
 //! the final observation at `t_end`.
 
-use crate::arm::chain::{LinkModel, MassPointView};
-use crate::arm::{Chain, CompiledChain, Nonlinear};
+use crate::arm::beam::gauss_legendre_unit;
+use crate::arm::chain::{beam_of, LinkModel, MassPointView};
+use crate::arm::{Chain, CompiledChain, LinkParams, Nonlinear};
 use crate::simulate::{parse_model, Actuation, Integrator, Scenario, SimError};
+use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
 /// Joints (and links) a packed chain may have.
@@ -199,6 +203,22 @@ pub const FORM_POINTS: u32 = 0;
 pub const FORM_COMPILED: u32 = 1;
 /// Reals of a link's invariant block before the vectors: `m`, `int x dm`, `int x^2 dm`, pad.
 pub const INV_HEAD: usize = 4;
+/// A geometrically exact link (`src/arm/exact.rs`): it enters `M` and the bias through its
+/// Gauss points, whose positions are quadratures of `(cos theta, sin theta)`; its block of
+/// quadrature tables is at its `link_inv` (fn `push_exact`), it has no floating-frame point
+/// records (`link_points` is 0) and `link_curv / 2` elements. A chain with an exact link runs
+/// every other link, and its rigid reference chain, in the point form, as the CPU does.
+pub const FORM_EXACT: u32 = 2;
+/// Gauss points (mass points) per element of an exact link (`exact::GAUSS`).
+pub const EX_GAUSS: usize = crate::arm::exact::GAUSS;
+/// The exact block: `[h, rho_a h, elements, 0]`, the Gauss weights `w_q` (EX_GAUSS), the
+/// integration matrix `A_pq = int_0^{xi_p} l_q` (EX_GAUSS^2, row-major), then per element and
+/// Gauss point the row mapping the link's coordinates to `theta = w_h'` there (`dim` each).
+pub const EX_H: usize = 0;
+pub const EX_RHO_H: usize = 1;
+pub const EX_W: usize = 4;
+pub const EX_A: usize = EX_W + EX_GAUSS;
+pub const EX_ROWS: usize = EX_A + EX_GAUSS * EX_GAUSS;
 
 /// Counts and offsets of one simulation. All `u32`, so the WGSL struct of the same name has
 /// the same layout (checked by `tests/shaders.rs`).
@@ -439,6 +459,13 @@ pub fn wgsl_structure(s: &Structure, shared_tables: bool) -> String {
             calls.push(format!(
                 "mb_link_begin({rigid}, {n}, {i}u, {b}u, {d}u, {e}u)"
             ));
+            if s.link_form[slot] == FORM_EXACT {
+                let (inv, n_el) = (s.link_inv[slot], s.link_curv[slot] / 2);
+                calls.push(format!(
+                    "ex_link({rigid}, {n}, {i}u, {b}u, {inv}u, {d}u, {e}u, {n_el}u)"
+                ));
+                continue;
+            }
             // One mb_point call per point (literal, uniform addresses, no loop) compiled
             // for 4.5 minutes on lavapipe for the 2-mode FF arm and ran slower: a loop.
             calls.push(format!(
@@ -467,6 +494,10 @@ pub fn wgsl_structure(s: &Structure, shared_tables: bool) -> String {
             .map(|i| {
                 let slot = if rigid { RIGID_SLOT + i } else { i };
                 let (b, d, e, p) = link(slot);
+                if s.link_form[slot] == FORM_EXACT {
+                    let (inv, n_el) = (s.link_inv[slot], s.link_curv[slot] / 2);
+                    return format!("ex_td_link({rigid}, {i}u, {b}u, {inv}u, {d}u, {e}u, {n_el}u)");
+                }
                 format!("td_link({rigid}, {i}u, {b}u, {d}u, {e}u, {p}u)")
             })
             .collect()
@@ -584,7 +615,9 @@ pub enum Unsupported {
     TooManySegments { n: usize },
     #[error("a zero horizon (t_end = 0) runs on the CPU")]
     ZeroHorizon,
-    #[error("an exact link (kinematics = \"exact\") runs on the CPU: the kernel has floating-frame links only")]
+    /// Not returned any more: the kernel runs exact links (`FORM_EXACT`). Kept so that code
+    /// matching on it still builds; to be removed with its last user.
+    #[error("an exact link (kinematics = \"exact\") runs on the CPU")]
     ExactLink,
     #[error("{steps} RK4 steps do not fit the GPU step counter")]
     TooManySteps { steps: usize },
@@ -718,9 +751,6 @@ fn is_quintic(scenario: &Scenario) -> bool {
 
 fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsupported> {
     let chain = Chain::new(&scenario.arm, flexible);
-    if chain.has_exact() {
-        return Err(Unsupported::ExactLink);
-    }
     if chain.ndof > MAX_DOF {
         return Err(Unsupported::TooManyDof { ndof: chain.ndof });
     }
@@ -731,24 +761,45 @@ fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsuppor
     let rest = chain.tip_and_deflections(&x_rest, &mut vec![0.0; chain.n_joints]);
     let mut tables = Vec::new();
     let mut layout = [[0u32; 2 * MAX_JOINTS]; 7];
+    // A chain with an exact link runs in the point form on the CPU (both chains, every
+    // link): so does the kernel, exact links with their own form.
+    let exact = chain.has_exact();
     for (slot0, c) in [(0, &chain), (RIGID_SLOT, &rigid)] {
         // The CPU's choice per link: the invariants, except where its quartic terms visit
         // the points (full FE with foreshortening), where the kernel keeps the point form.
-        let compiled = CompiledChain::new(c);
-        for (i, (link, form)) in c.links.iter().zip(compiled.forms()).enumerate() {
+        let compiled = (!exact).then(|| CompiledChain::new(c));
+        let forms = compiled.as_ref().map(CompiledChain::forms);
+        for (i, link) in c.links.iter().enumerate() {
             let slot = slot0 + i;
+            // None: the exact form
+            let form = match &forms {
+                _ if link.is_exact() => None,
+                Some(f) => Some(f[i]),
+                None => Some(Nonlinear::Points),
+            };
             layout[0][slot] = tables.len() as u32;
             layout[1][slot] = link.dim as u32;
             layout[2][slot] = link.e_off as u32;
-            layout[3][slot] = link.mass_points().count() as u32;
-            layout[4][slot] = link.curvature_rows().len() as u32;
-            push_link(&mut tables, link, chain.foreshortening);
-            if form == Nonlinear::Points {
-                layout[5][slot] = FORM_POINTS;
+            layout[3][slot] = if form.is_some() {
+                link.mass_points().count() as u32
             } else {
-                layout[5][slot] = FORM_COMPILED;
-                layout[6][slot] = tables.len() as u32;
-                push_invariants(&mut tables, &compiled, i, form == Nonlinear::Tensor);
+                0
+            };
+            layout[4][slot] = link.curvature_rows().len() as u32;
+            push_link(&mut tables, link, chain.foreshortening, form.is_some());
+            match (form, &compiled) {
+                (None, _) => {
+                    layout[5][slot] = FORM_EXACT;
+                    layout[6][slot] = tables.len() as u32;
+                    let (tip_mass, tip_inertia) = scenario.arm.tip_load(i);
+                    push_exact(&mut tables, &scenario.arm.links[i], tip_mass, tip_inertia);
+                }
+                (Some(Nonlinear::Points), _) | (Some(_), None) => layout[5][slot] = FORM_POINTS,
+                (Some(f), Some(cc)) => {
+                    layout[5][slot] = FORM_COMPILED;
+                    layout[6][slot] = tables.len() as u32;
+                    push_invariants(&mut tables, cc, i, f == Nonlinear::Tensor);
+                }
             }
         }
     }
@@ -767,8 +818,9 @@ fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsuppor
     })
 }
 
-/// Append one link's table (layout in the module docs).
-fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool) {
+/// Append one link's table (layout in the module docs; an exact link, `points = false`, has
+/// no mass-point records before its tip record).
+fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool, points: bool) {
     let mut head = [0.0; L_HEAD];
     head[L_LENGTH] = link.length;
     head[L_TIP_MASS] = link.tip_mass;
@@ -787,8 +839,10 @@ fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool) {
             t.extend_from_slice(p.s);
         }
     };
-    for p in link.mass_points() {
-        push_point(t, p);
+    if points {
+        for p in link.mass_points() {
+            push_point(t, p);
+        }
     }
     push_point(t, link.tip_point());
     t.extend_from_slice(link.tip_slope_row());
@@ -799,6 +853,65 @@ fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool) {
     }
     for row in link.curvature_rows() {
         t.extend_from_slice(row);
+    }
+}
+
+/// The Gauss rule of an exact link's elements and its integration matrix
+/// `A_pq = int_0^{xi_p} l_q` (`l_q` the Lagrange basis on the Gauss points), computed as
+/// `exact.rs` computes them, so that the f64 twin reads the very same numbers.
+pub fn exact_quadrature() -> (
+    [f64; EX_GAUSS],
+    [f64; EX_GAUSS],
+    [[f64; EX_GAUSS]; EX_GAUSS],
+) {
+    let rule = gauss_legendre_unit(EX_GAUSS);
+    let mut xi = [0.0; EX_GAUSS];
+    let mut w = [0.0; EX_GAUSS];
+    for (q, &(x, wq)) in rule.iter().enumerate() {
+        xi[q] = x;
+        w[q] = wq;
+    }
+    let mut a = [[0.0; EX_GAUSS]; EX_GAUSS];
+    for p in 0..EX_GAUSS {
+        for &(t, wt) in &rule {
+            let s = t * xi[p];
+            for q in 0..EX_GAUSS {
+                let mut l = 1.0;
+                for m in 0..EX_GAUSS {
+                    if m != q {
+                        l *= (s - xi[m]) / (xi[q] - xi[m]);
+                    }
+                }
+                a[p][q] += wt * xi[p] * l;
+            }
+        }
+    }
+    (xi, w, a)
+}
+
+/// Append an exact link's block (`EX_*` layout): its beam, basis and `theta` rows at the
+/// Gauss points built as `chain.rs` and `exact.rs` build them (dense over the link's
+/// coordinates: the kernel's inner loops then have constant bounds and indices).
+fn push_exact(t: &mut Vec<f64>, lp: &LinkParams, tip_mass: f64, tip_inertia: f64) {
+    let beam = beam_of(lp, tip_mass, tip_inertia);
+    let nodal = beam.dim();
+    let basis: DMatrix<f64> = match lp.modes {
+        Some(nm) => beam.modes().1.columns(0, nm.min(nodal)).into_owned(),
+        None => DMatrix::identity(nodal, nodal),
+    };
+    let (xi, w, a) = exact_quadrature();
+    let h = beam.l_el;
+    t.extend_from_slice(&[h, beam.props.rho_a * h, lp.elements as f64, 0.0]);
+    t.extend_from_slice(&w);
+    for row in &a {
+        t.extend_from_slice(row);
+    }
+    for el in 0..lp.elements {
+        for &x in &xi {
+            let (_, rd, _) = beam.rows_in_element(el, x);
+            let r: DVector<f64> = basis.transpose() * rd;
+            t.extend(r.iter().copied());
+        }
     }
 }
 
@@ -1141,6 +1254,12 @@ pub fn wgsl_prelude() -> String {
         ("L_STRESS_SCALE", L_STRESS_SCALE as u32),
         ("L_HEAD", L_HEAD as u32),
         ("INV_HEAD", INV_HEAD as u32),
+        ("EX_GAUSS", EX_GAUSS as u32),
+        ("EX_H", EX_H as u32),
+        ("EX_RHO_H", EX_RHO_H as u32),
+        ("EX_W", EX_W as u32),
+        ("EX_A", EX_A as u32),
+        ("EX_ROWS", EX_ROWS as u32),
     ];
     let mut s =
         String::from("// Generated by src/backend/packed.rs (wgsl_prelude): do not edit.\n");

@@ -215,6 +215,15 @@ struct Scratch<F> {
     cl_u2: F,
     cl_uved: F,
     cl_wedved: F,
+    // an exact link's scratch (ex_link): per Gauss point of the element (cos, sin) theta and
+    // theta_dot; the local Jacobian of the element's start and of the current point
+    ex_c: [F; EX_GAUSS],
+    ex_s: [F; EX_GAUSS],
+    ex_td: [F; EX_GAUSS],
+    ex_jbx: [F; MAX_DOF],
+    ex_jby: [F; MAX_DOF],
+    ex_jx: [F; MAX_DOF],
+    ex_jy: [F; MAX_DOF],
     // carried from one link to the next by mb_link, cl_link and td_link (the kernel's privates)
     mb_acox: F,
     mb_acoy: F,
@@ -293,6 +302,13 @@ impl<F: Real> Scratch<F> {
             cl_u2: z,
             cl_uved: z,
             cl_wedved: z,
+            ex_c: [z; EX_GAUSS],
+            ex_s: [z; EX_GAUSS],
+            ex_td: [z; EX_GAUSS],
+            ex_jbx: [z; MAX_DOF],
+            ex_jby: [z; MAX_DOF],
+            ex_jx: [z; MAX_DOF],
+            ex_jy: [z; MAX_DOF],
             mb_acox: z,
             mb_acoy: z,
             mb_phi: z,
@@ -683,6 +699,162 @@ fn mb_link_end<F: Real>(
     }
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn ex_integrand must change together
+/// Add `k` times the integrands of position `(cos, sin)`, velocity `(-sin, cos) theta_dot`
+/// and velocity-product acceleration `-(cos, sin) theta_dot^2` to `pva` = `[p, v, a]`
+/// (`exact.rs` fn `add_integrand`).
+#[inline]
+fn ex_integrand<F: Real>(k: F, c: F, sn: F, td: F, pva: &mut [F; 6]) {
+    pva[0] += k * c;
+    pva[1] += k * sn;
+    pva[2] -= k * sn * td;
+    pva[3] += k * c * td;
+    let t2 = k * td * td;
+    pva[4] -= c * t2;
+    pva[5] -= sn * t2;
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn ex_compose must change together
+/// Jacobian rows (into `jx`, `jy`) and `a_c` of a point of an exact link given in the link's
+/// base frame by `pva` and the local Jacobian `ex_jx`, `ex_jy` (`chain.rs` fn
+/// `Frame::compose`).
+fn ex_compose<F: Real>(
+    s: &mut Scratch<F>,
+    ndof: usize,
+    dim: usize,
+    e_off: usize,
+    pva: &[F; 6],
+) -> (F, F) {
+    let (c, sn) = (s.mb_c, s.mb_sn);
+    let (rpx, rpy) = (c * pva[0] - sn * pva[1], sn * pva[0] + c * pva[1]);
+    let (rvx, rvy) = (c * pva[2] - sn * pva[3], sn * pva[2] + c * pva[3]);
+    for k in 0..ndof {
+        s.jx[k] = s.jox[k] - rpy * s.a_phi[k];
+        s.jy[k] = s.joy[k] + rpx * s.a_phi[k];
+    }
+    for a in 0..dim {
+        let (dx, dy) = (s.ex_jx[a], s.ex_jy[a]);
+        s.jx[e_off + a] += c * dx - sn * dy;
+        s.jy[e_off + a] += sn * dx + c * dy;
+    }
+    let phid = s.mb_phid;
+    let two = F::of(2.0);
+    let ax = s.mb_acox - phid * phid * rpx - two * phid * rvy + c * pva[4] - sn * pva[5];
+    let ay = s.mb_acoy - phid * phid * rpy + two * phid * rvx + sn * pva[4] + c * pva[5];
+    (ax, ay)
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn ex_link must change together
+/// An exact link's Gauss points and tip into `M` and the bias, after [`mb_link_begin`]
+/// (`exact.rs` fn `visit` composed by `chain.rs` fn `assemble`), then what
+/// [`mb_link_end`] does after the tip: the next link's origin and frame, the tip inertia.
+/// `ex_off` is the link's exact block (`EX_*`), `n_el` its elements.
+#[allow(clippy::too_many_arguments)]
+fn ex_link<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    ndof: usize,
+    i: usize,
+    base_off: usize,
+    ex_off: usize,
+    dim: usize,
+    e_off: usize,
+    n_el: usize,
+) {
+    let z = F::of(0.0);
+    let nq = job.h.n_joints as usize;
+    let base = job.h.table_base as usize + base_off;
+    let ex = job.h.table_base as usize + ex_off;
+    let g = s.pj_g;
+    let e_end = e_off + dim;
+    let hh = job.tab(ex + EX_H);
+    let rho_h = job.tab(ex + EX_RHO_H);
+    for a in 0..dim {
+        s.ex_jbx[a] = z;
+        s.ex_jby[a] = z;
+    }
+    // [p, v, a] of the element's start
+    let mut b = [z; 6];
+    for el in 0..n_el {
+        let rows = ex + EX_ROWS + el * EX_GAUSS * dim;
+        for q in 0..EX_GAUSS {
+            let (mut th, mut thd) = (z, z);
+            for a in 0..dim {
+                let r = job.tab(rows + q * dim + a);
+                th += r * coord(s, which, e_off + a);
+                thd += r * vel(s, which, e_off + a);
+            }
+            let (sq, cq) = th.sin_cos();
+            s.ex_c[q] = cq;
+            s.ex_s[q] = sq;
+            s.ex_td[q] = thd;
+        }
+        for p in 0..EX_GAUSS {
+            let mut pva = b;
+            for a in 0..dim {
+                s.ex_jx[a] = s.ex_jbx[a];
+                s.ex_jy[a] = s.ex_jby[a];
+            }
+            for q in 0..EX_GAUSS {
+                let k = hh * job.tab(ex + EX_A + p * EX_GAUSS + q);
+                ex_integrand(k, s.ex_c[q], s.ex_s[q], s.ex_td[q], &mut pva);
+                let (kx, ky) = (-k * s.ex_s[q], k * s.ex_c[q]);
+                for a in 0..dim {
+                    let r = job.tab(rows + q * dim + a);
+                    s.ex_jx[a] += kx * r;
+                    s.ex_jy[a] += ky * r;
+                }
+            }
+            let (ax, ay) = ex_compose(s, ndof, dim, e_off, &pva);
+            let dm = rho_h * job.tab(ex + EX_W + p);
+            accumulate(s, ndof, i, nq, e_end, dm, ax, ay + g);
+        }
+        for q in 0..EX_GAUSS {
+            let k = hh * job.tab(ex + EX_W + q);
+            ex_integrand(k, s.ex_c[q], s.ex_s[q], s.ex_td[q], &mut b);
+            let (kx, ky) = (-k * s.ex_s[q], k * s.ex_c[q]);
+            for a in 0..dim {
+                let r = job.tab(rows + q * dim + a);
+                s.ex_jbx[a] += kx * r;
+                s.ex_jby[a] += ky * r;
+            }
+        }
+    }
+    // The tip: its point mass, and the origin of the next link (carry J and a_c).
+    for a in 0..dim {
+        s.ex_jx[a] = s.ex_jbx[a];
+        s.ex_jy[a] = s.ex_jby[a];
+    }
+    let (ax, ay) = ex_compose(s, ndof, dim, e_off, &b);
+    let tip_mass = job.tab(base + L_TIP_MASS);
+    if tip_mass > z {
+        accumulate(s, ndof, i, nq, e_end, tip_mass, ax, ay + g);
+    }
+    s.mb_acox = ax;
+    s.mb_acoy = ay;
+    for ia in 0..(i + 1 + e_end - nq) {
+        let k = active_column(ia, i, nq);
+        s.jox[k] = s.jx[k];
+        s.joy[k] = s.jy[k];
+    }
+    // The tip slope theta(L): the tip-slope row after the (only) tip record.
+    let row = base + L_HEAD + link_record(job, dim);
+    let (mut slope, mut sloped) = (z, z);
+    for k in 0..dim {
+        let r = job.tab(row + k);
+        slope += r * coord(s, which, e_off + k);
+        sloped += r * vel(s, which, e_off + k);
+        s.a_phi[e_off + k] = r;
+    }
+    s.mb_phi += slope;
+    s.mb_phid += sloped;
+    let tip_inertia = job.tab(base + L_TIP_INERTIA);
+    if tip_inertia > z {
+        add_rotary(s, ndof, i, nq, e_end, tip_inertia);
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn cl_tensor must change together
 /// The cubic and quartic terms of a link with foreshortening, contracting `T` (at `t3`) and
 /// `Q` (at `q4`) with its coordinates (`compiled.rs` fn `tensor_terms`). Model chain only.
@@ -1029,6 +1201,14 @@ fn mass_and_bias<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) {
             continue;
         }
         mb_link_begin(job, s, which, ndof, i, b, d, e);
+        if h.link_form[slot0 + i] == FORM_EXACT {
+            let (inv, n_el) = (
+                h.link_inv[slot0 + i] as usize,
+                h.link_curv[slot0 + i] as usize / 2,
+            );
+            ex_link(job, s, which, ndof, i, b, inv, d, e, n_el);
+            continue;
+        }
         mb_points(job, s, which, ndof, i, b, d, e, p);
         mb_link_end(job, s, which, ndof, i, b, d, e, p);
     }
@@ -1278,6 +1458,56 @@ fn td_link<F: Real>(
     }
 }
 
+// GPU twin: shaders/arm_rk4.wgsl fn ex_td_link must change together
+/// [`td_link`] of an exact link: its tip `r(L) = int_0^L (cos theta, sin theta)` by the Gauss
+/// rule of each element (`exact.rs` fn `tip_position`); the deflection is its `y`.
+#[allow(clippy::too_many_arguments)]
+fn ex_td_link<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    i: usize,
+    base_off: usize,
+    ex_off: usize,
+    dim: usize,
+    e_off: usize,
+    n_el: usize,
+) {
+    let z = F::of(0.0);
+    let base = job.h.table_base as usize + base_off;
+    let ex = job.h.table_base as usize + ex_off;
+    s.td_phi += coord(s, which, i);
+    let fs = job.h.foreshortening != 0 && dim > 0;
+    let rec = 2 + dim + if fs { dim * dim } else { 0 };
+    let tip = base + L_HEAD;
+    let hh = job.tab(ex + EX_H);
+    let (mut px, mut py) = (z, z);
+    for el in 0..n_el {
+        let rows = ex + EX_ROWS + el * EX_GAUSS * dim;
+        for q in 0..EX_GAUSS {
+            let mut th = z;
+            for a in 0..dim {
+                th += job.tab(rows + q * dim + a) * coord(s, which, e_off + a);
+            }
+            let (sq, cq) = th.sin_cos();
+            let kq = hh * job.tab(ex + EX_W + q);
+            px += kq * cq;
+            py += kq * sq;
+        }
+    }
+    let (sn, c) = s.td_phi.sin_cos();
+    s.td_ox += c * px - sn * py;
+    s.td_oy += sn * px + c * py;
+    let mut slope = z;
+    for a in 0..dim {
+        slope += job.tab(tip + rec + a) * coord(s, which, e_off + a);
+    }
+    s.td_phi += slope;
+    if which == Which::Model {
+        s.defl[i] = py;
+    }
+}
+
 // GPU twin: shaders/arm_rk4.wgsl fn tip_and_deflections must change together
 /// Tip of the last link (model chain at `x`, or rigid chain at `q_ref`) and, for the model,
 /// each link's elastic tip deflection (`chain.rs` fn `tip_and_deflections`).
@@ -1290,6 +1520,14 @@ fn tip_and_deflections<F: Real>(job: &Job<F>, s: &mut Scratch<F>, which: Which) 
     // The kernel's generated links_td_model / links_td_rigid.
     for i in 0..h.n_joints as usize {
         let (b, d, e, p) = link_args(h, slot0 + i);
+        if h.link_form[slot0 + i] == FORM_EXACT {
+            let (inv, n_el) = (
+                h.link_inv[slot0 + i] as usize,
+                h.link_curv[slot0 + i] as usize / 2,
+            );
+            ex_td_link(job, s, which, i, b, inv, d, e, n_el);
+            continue;
+        }
         td_link(job, s, which, i, b, d, e, p);
     }
     [s.td_ox, s.td_oy]
