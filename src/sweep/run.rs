@@ -111,9 +111,6 @@ pub fn item_from_run(
     r
 }
 
-/// The once-per-run notice that exact links leave the GPU.
-static EXACT_ON_CPU: std::sync::Once = std::sync::Once::new();
-
 /// The once-per-run notice that sensitive GPU runs are redone on the CPU.
 static RERUN_ON_CPU: std::sync::Once = std::sync::Once::new();
 
@@ -199,16 +196,7 @@ fn run_items(
             .par_iter()
             .map(|(b, m)| {
                 let s = setups[*b].scenario.as_ref().ok()?;
-                match crate::backend::packed::pack(s, &plan.models[*m]) {
-                    Ok(p) => Some(p),
-                    Err(crate::backend::packed::Unsupported::ExactLink) => {
-                        EXACT_ON_CPU.call_once(|| {
-                            eprintln!("note: models with an exact link run on the CPU (the WGSL kernel has floating-frame links only)")
-                        });
-                        None
-                    }
-                    Err(_) => None,
-                }
+                crate::backend::packed::pack(s, &plan.models[*m]).ok()
             })
             .collect();
         let mut index = vec![];
