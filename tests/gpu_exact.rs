@@ -516,3 +516,52 @@ fn gpu_paper_exact_ff_agrees_with_cpu_by_label() {
         (a, b) => panic!("gpu {a:?} vs cpu {b:?}"),
     }
 }
+
+/// Warm kernel throughput on exact links against the CPU path on 2 threads, on the bench's
+/// grids (`sweep bench`'s cases, both links exact), for measuring by hand (not run by default):
+/// `WGPU_BACKEND=vulkan cargo test --release --test gpu_exact exact_warm -- --ignored --nocapture`
+/// (`BENCH_POINTS` sets the grid size: default 1024 for 2 modes, 64 for full FE).
+#[test]
+#[ignore]
+fn exact_warm_throughput() {
+    use flexsweep::backend::{bench_cases, bench_cpu, bench_grid};
+    let Some(ctx) = gpu() else { return };
+    let points: Option<usize> = std::env::var("BENCH_POINTS")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    for (label, sets) in bench_cases() {
+        let mut sets: Vec<(&str, &str)> =
+            sets.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        sets.push(("arm.links.0.kinematics", "exact"));
+        sets.push(("arm.links.1.kinematics", "exact"));
+        let n = points.unwrap_or(if label.contains("modes") { 1024 } else { 64 });
+        let grid = bench_grid(&paper_with(&sets), n).expect("bench grid");
+        let jobs: Vec<Packed> = grid.iter().map(|s| pack(s, "FF").expect("pack")).collect();
+        let t0 = std::time::Instant::now();
+        ctx.run(&jobs[..1]).expect("warm-up");
+        let warm = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let out = ctx.run(&jobs).expect("gpu run");
+        let secs = t0.elapsed().as_secs_f64();
+        let runs: Vec<ModelRun> = out
+            .iter()
+            .zip(&jobs)
+            .map(|(r, j)| r.to_model_run(j))
+            .collect();
+        assert!(
+            runs.iter().all(|r| r.outcome == Outcome::Completed),
+            "{label}"
+        );
+        assert_eq!(ctx.canary_reruns(), 0, "{label}: a dispatch was cut short");
+        let steps: usize = runs.iter().map(|r| r.stats.steps).sum();
+        let cpu = bench_cpu(&grid, "FF", 2).expect("cpu");
+        assert_eq!(cpu.failed, 0, "{label}");
+        eprintln!(
+            "exact {label}, {n} points: gpu warm {secs:.2} s ({:.3e} steps x sims/s; compile + 1 job {warm:.2} s), {} {:.2} s ({:.3e} steps x sims/s)",
+            steps as f64 / secs,
+            cpu.backend,
+            cpu.seconds,
+            cpu.steps_per_s
+        );
+    }
+}
