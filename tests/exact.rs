@@ -169,16 +169,6 @@ fn the_kinematics_key_is_checked_and_set_from_the_command_line() {
 }
 
 #[test]
-fn jobs_with_an_exact_flexible_link_leave_the_gpu() {
-    use flexsweep::backend::packed::{pack, Unsupported};
-    let refused = |s: &Scenario, model| matches!(pack(s, model), Err(Unsupported::ExactLink));
-    let s = paper_with(&[("arm.links.0.kinematics", "exact")]);
-    assert!(refused(&s, "FF") && refused(&s, "FR"));
-    assert!(!refused(&s, "RF") && !refused(&s, "RR"));
-    assert!(!refused(&paper_with(&[]), "FF"));
-}
-
-#[test]
 fn small_deflections_agree_with_the_floating_link() {
     // The paper case with every E x 100: deflections of a few mm, where the two kinematics
     // differ at third order.

@@ -615,10 +615,6 @@ pub enum Unsupported {
     TooManySegments { n: usize },
     #[error("a zero horizon (t_end = 0) runs on the CPU")]
     ZeroHorizon,
-    /// Not returned any more: the kernel runs exact links (`FORM_EXACT`). Kept so that code
-    /// matching on it still builds; to be removed with its last user.
-    #[error("an exact link (kinematics = \"exact\") runs on the CPU")]
-    ExactLink,
     #[error("{steps} RK4 steps do not fit the GPU step counter")]
     TooManySteps { steps: usize },
     /// the CPU path reports the same error (a bad model string, no static equilibrium, ...)
