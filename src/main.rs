@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use flexsweep::arm::{modes, Chain};
 use flexsweep::backend::gpu::GpuContext;
-use flexsweep::config::{parse_set, Config};
+use flexsweep::config::{parse_set, Config, Kinematics};
 use flexsweep::metrics::DomainMetric;
 use flexsweep::output;
 use flexsweep::simulate::{domain_of, parse_model, Scenario};
@@ -465,6 +465,35 @@ fn run_simulate(
         println!(
             "{}",
             output::domain_line(&d, &cfg.metrics.domain_metric, cfg.metrics.eps)
+        );
+    }
+    // A point with exact links is shown beside the same point with floating ones, for the
+    // models that bend an exact link (the floating runs are the fast compiled form, on the CPU).
+    let exact_models: Vec<usize> = (0..models.len())
+        .filter(|&i| {
+            let flexible = parse_model(&models[i], n).unwrap_or_default();
+            (0..n).any(|l| flexible[l] && cfg.arm.links[l].kinematics == Kinematics::Exact)
+        })
+        .collect();
+    if !exact_models.is_empty() {
+        let mut floating_cfg = cfg.clone();
+        for l in &mut floating_cfg.arm.links {
+            l.kinematics = Kinematics::Floating;
+        }
+        let floating = Scenario::from_config(&floating_cfg).map_err(Failure::input)?;
+        let mut pairs_exact = vec![];
+        let mut pairs_floating = vec![];
+        for &i in &exact_models {
+            pairs_floating.push(
+                floating
+                    .simulate(&models[i], false)
+                    .map_err(Failure::runtime)?,
+            );
+            pairs_exact.push(runs[i].clone());
+        }
+        print!(
+            "{}",
+            output::kinematics_table(&pairs_exact, &pairs_floating)
         );
     }
     if let Some(path) = series {

@@ -475,3 +475,67 @@ fn simulate_on_the_gpu_notes_runs_that_f32_does_not_decide() {
     assert!(untrusted_models(&stdout).is_empty(), "{stdout}");
     assert!(!stderr.contains("ran on the GPU"), "{stderr}");
 }
+
+/// `err_max` of joint `j` (1-based) in the metrics table of `model`, as `simulate` prints it.
+fn table_err_max(out: &str, model: &str, j: usize) -> f64 {
+    let start = out
+        .find(&format!("model {model} "))
+        .unwrap_or_else(|| panic!("no table of {model}: {out}"));
+    out[start..]
+        .lines()
+        .find_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f.len() > 2 && f[0] == j.to_string()).then(|| f[1].parse().unwrap())
+        })
+        .unwrap()
+}
+
+#[test]
+fn simulate_puts_exact_links_beside_floating_ones() {
+    // Link 2 exact (2 modes, fast): RF bends it and gets the comparison, RR does not; the
+    // floating column is what `simulate` prints for the floating point itself, the exact
+    // column what it printed above.
+    let exact = [
+        &FAST[..],
+        &[
+            "--set",
+            "arm.links.1.kinematics=exact",
+            "--model",
+            "RR",
+            "--model",
+            "RF",
+        ],
+    ]
+    .concat();
+    let o = sweep(&[&["simulate", "sweeps/paper.toml"], &exact[..]].concat());
+    assert!(o.status.success(), "{o:?}");
+    let (out, _) = text(&o);
+    let plain = sweep(
+        &[
+            &["simulate", "sweeps/paper.toml", "--model", "RF"],
+            &FAST[..],
+        ]
+        .concat(),
+    );
+    let (plain, _) = text(&plain);
+    assert!(!plain.contains("beside floating"), "{plain}");
+    let rows: Vec<Vec<&str>> = out
+        .lines()
+        .skip_while(|l| !l.starts_with("exact links beside floating ones"))
+        .skip(2)
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    println!("{out}");
+    assert_eq!(rows.len(), 6, "RF only, 6 rows: {rows:?}");
+    assert!(rows.iter().all(|r| r[0] == "RF"));
+    for j in 1..=2 {
+        let r = &rows[j - 1];
+        assert_eq!(r[1], format!("err_max_{j}"));
+        let (e, f): (f64, f64) = (r[3].parse().unwrap(), r[4].parse().unwrap());
+        assert_eq!(e, table_err_max(&out, "RF", j));
+        assert_eq!(f, table_err_max(&plain, "RF", j));
+        assert!(e != f, "the two kinematics give different numbers");
+        let change: f64 = r[5].parse().unwrap();
+        assert!((change - 100.0 * (e - f) / f).abs() < 0.051, "{r:?}");
+    }
+}

@@ -86,6 +86,78 @@ pub fn metrics_table(runs: &[ModelRun]) -> String {
     out
 }
 
+/// `exact` runs (a point whose flexible links have exact kinematics) beside `floating` runs of
+/// the same models at the same point with every link floating: per model the joints'
+/// `err_max` and `err_pct`, then `tip_err_max` and `defl_ratio_max`.
+pub fn kinematics_table(exact: &[ModelRun], floating: &[ModelRun]) -> String {
+    let mut out = String::from(
+        "exact links beside floating ones (the same point, every link kinematics = \"floating\"):\n",
+    );
+    let _ = writeln!(
+        out,
+        "  {:<6} {:<16} {:>12} {:>12} {:>9}",
+        "model", "metric", "exact", "floating", "change"
+    );
+    for (e, f) in exact.iter().zip(floating) {
+        let (Some(me), Some(mf)) = (&e.metrics, &f.metrics) else {
+            let why = |r: &ModelRun| match &r.outcome {
+                Outcome::Diverged { t, .. } => format!("diverged at t = {t:.4} s"),
+                Outcome::Completed => "completed".into(),
+            };
+            let _ = writeln!(
+                out,
+                "  {:<6} exact {}, floating {}",
+                e.model,
+                why(e),
+                why(f)
+            );
+            continue;
+        };
+        let mut row = |name: String, a: f64, b: f64, fmt: fn(f64) -> String| {
+            let change = if b != 0.0 {
+                format!("{:+.1} %", 100.0 * (a - b) / b.abs())
+            } else {
+                "-".into()
+            };
+            let _ = writeln!(
+                out,
+                "  {:<6} {:<16} {:>12} {:>12} {:>9}",
+                e.model,
+                name,
+                fmt(a),
+                fmt(b),
+                change
+            );
+        };
+        let sci: fn(f64) -> String = |v| format!("{v:.4e}");
+        let fix: fn(f64) -> String = |v| format!("{v:.4}");
+        for j in 0..me.err_max.len() {
+            row(
+                format!("err_max_{} rad", j + 1),
+                me.err_max[j],
+                mf.err_max[j],
+                sci,
+            );
+        }
+        for j in 0..me.err_pct.len() {
+            row(
+                format!("err_pct_{}", j + 1),
+                me.err_pct[j],
+                mf.err_pct[j],
+                fix,
+            );
+        }
+        row("tip_err_max m".into(), me.tip_err_max, mf.tip_err_max, sci);
+        row(
+            "defl_ratio_max".into(),
+            me.defl_ratio_max,
+            mf.defl_ratio_max,
+            fix,
+        );
+    }
+    out
+}
+
 fn write_metrics(out: &mut String, m: &Metrics) {
     let n = m.err_max.len();
     let _ = writeln!(
