@@ -13,7 +13,7 @@
 //! `x`: 2 points over the link are exact.
 
 use super::beam::{gauss_legendre_unit, BeamFe, BeamProps};
-use super::exact::{ExactLink, ExactScratch, LocalPoint};
+use super::exact::{ExactLink, ExactScratch, ExactTables, LocalPoint};
 use super::{ArmParams, Kinematics, LinkParams};
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 
@@ -108,6 +108,11 @@ impl LinkModel {
     /// Whether the link has the geometrically exact kinematics.
     pub fn is_exact(&self) -> bool {
         self.exact.is_some()
+    }
+
+    /// The exact kinematics' tables, when the link has them (for the GPU packer).
+    pub fn exact_tables(&self) -> Option<ExactTables<'_>> {
+        self.exact.as_ref().map(ExactLink::tables)
     }
 }
 

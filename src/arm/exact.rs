@@ -54,6 +54,17 @@ pub struct ExactLink {
     cols: Vec<(usize, usize)>,
 }
 
+/// What [`ExactLink::tables`] lends.
+#[derive(Debug, Clone, Copy)]
+pub struct ExactTables<'a> {
+    pub h: f64,
+    pub rho_a: f64,
+    pub elements: usize,
+    pub w: &'a [f64; GAUSS],
+    pub a: &'a [[f64; GAUSS]; GAUSS],
+    pub rows: &'a [f64],
+}
+
 /// Scratch space of [`ExactLink::visit`], sized for the chain's coordinates.
 #[derive(Debug, Clone, Default)]
 pub struct ExactScratch {
@@ -147,6 +158,21 @@ impl ExactLink {
             a,
             rows,
             cols,
+        }
+    }
+
+    /// The tables the GPU kernel reads (`backend/packed.rs`, `push_exact`), the very numbers
+    /// `visit` uses: element length (m), mass per length (kg/m), elements, the Gauss weights,
+    /// `A_pq = int_0^{xi_p} l_q`, and the `theta` rows at every Gauss point (element-major,
+    /// `dim` each, dense over the link's coordinates).
+    pub fn tables(&self) -> ExactTables<'_> {
+        ExactTables {
+            h: self.h,
+            rho_a: self.rho_a,
+            elements: self.elements,
+            w: &self.w,
+            a: &self.a,
+            rows: &self.rows,
         }
     }
 

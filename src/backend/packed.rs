@@ -37,11 +37,9 @@
 //! f32 could not do reliably. A sentinel segment (no steps) after the last gives the piece for
 //! the final observation at `t_end`.
 
-use crate::arm::beam::gauss_legendre_unit;
-use crate::arm::chain::{beam_of, LinkModel, MassPointView};
-use crate::arm::{Chain, CompiledChain, LinkParams, Nonlinear};
+use crate::arm::chain::{LinkModel, MassPointView};
+use crate::arm::{Chain, CompiledChain, Nonlinear};
 use crate::simulate::{parse_model, Actuation, Integrator, Scenario, SimError};
-use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
 /// Joints (and links) a packed chain may have.
@@ -787,8 +785,7 @@ fn build_setup(scenario: &Scenario, flexible: &[bool]) -> Result<Setup, Unsuppor
                 (None, _) => {
                     layout[5][slot] = FORM_EXACT;
                     layout[6][slot] = tables.len() as u32;
-                    let (tip_mass, tip_inertia) = scenario.arm.tip_load(i);
-                    push_exact(&mut tables, &scenario.arm.links[i], tip_mass, tip_inertia);
+                    push_exact(&mut tables, link);
                 }
                 (Some(Nonlinear::Points), _) | (Some(_), None) => layout[5][slot] = FORM_POINTS,
                 (Some(f), Some(cc)) => {
@@ -852,63 +849,17 @@ fn push_link(t: &mut Vec<f64>, link: &LinkModel, foreshortening: bool, points: b
     }
 }
 
-/// The Gauss rule of an exact link's elements and its integration matrix
-/// `A_pq = int_0^{xi_p} l_q` (`l_q` the Lagrange basis on the Gauss points), computed as
-/// `exact.rs` computes them, so that the f64 twin reads the very same numbers.
-pub fn exact_quadrature() -> (
-    [f64; EX_GAUSS],
-    [f64; EX_GAUSS],
-    [[f64; EX_GAUSS]; EX_GAUSS],
-) {
-    let rule = gauss_legendre_unit(EX_GAUSS);
-    let mut xi = [0.0; EX_GAUSS];
-    let mut w = [0.0; EX_GAUSS];
-    for (q, &(x, wq)) in rule.iter().enumerate() {
-        xi[q] = x;
-        w[q] = wq;
-    }
-    let mut a = [[0.0; EX_GAUSS]; EX_GAUSS];
-    for p in 0..EX_GAUSS {
-        for &(t, wt) in &rule {
-            let s = t * xi[p];
-            for q in 0..EX_GAUSS {
-                let mut l = 1.0;
-                for m in 0..EX_GAUSS {
-                    if m != q {
-                        l *= (s - xi[m]) / (xi[q] - xi[m]);
-                    }
-                }
-                a[p][q] += wt * xi[p] * l;
-            }
-        }
-    }
-    (xi, w, a)
-}
-
-/// Append an exact link's block (`EX_*` layout): its beam, basis and `theta` rows at the
-/// Gauss points built as `chain.rs` and `exact.rs` build them (dense over the link's
-/// coordinates: the kernel's inner loops then have constant bounds and indices).
-fn push_exact(t: &mut Vec<f64>, lp: &LinkParams, tip_mass: f64, tip_inertia: f64) {
-    let beam = beam_of(lp, tip_mass, tip_inertia);
-    let nodal = beam.dim();
-    let basis: DMatrix<f64> = match lp.modes {
-        Some(nm) => beam.modes().1.columns(0, nm.min(nodal)).into_owned(),
-        None => DMatrix::identity(nodal, nodal),
-    };
-    let (xi, w, a) = exact_quadrature();
-    let h = beam.l_el;
-    t.extend_from_slice(&[h, beam.props.rho_a * h, lp.elements as f64, 0.0]);
-    t.extend_from_slice(&w);
-    for row in &a {
+/// Append an exact link's block (`EX_*` layout): the tables `src/arm/exact.rs` itself uses
+/// (the `theta` rows are dense over the link's coordinates: the kernel's inner loops then have
+/// constant bounds and indices).
+fn push_exact(t: &mut Vec<f64>, link: &LinkModel) {
+    let x = link.exact_tables().expect("an exact link");
+    t.extend_from_slice(&[x.h, x.rho_a * x.h, x.elements as f64, 0.0]);
+    t.extend_from_slice(x.w);
+    for row in x.a {
         t.extend_from_slice(row);
     }
-    for el in 0..lp.elements {
-        for &x in &xi {
-            let (_, rd, _) = beam.rows_in_element(el, x);
-            let r: DVector<f64> = basis.transpose() * rd;
-            t.extend(r.iter().copied());
-        }
-    }
+    t.extend_from_slice(x.rows);
 }
 
 /// Append link `i`'s invariant block: `[m, int x, int x^2, 0]`, then `int N`, `int x N` (d
