@@ -1,61 +1,16 @@
 //! The GPU backend against the trusted CPU path: the packed twin in f64 (to rounding), the
 //! twin in f32 (the GPU's precision), and the WGSL kernel on whatever adapter exists.
 
-use flexsweep::backend::gpu::{GpuContext, TOLERANCES};
+use flexsweep::backend::gpu::TOLERANCES;
 use flexsweep::backend::packed::{pack, Packed, Unsupported};
 use flexsweep::backend::twin;
 use flexsweep::config::Config;
 use flexsweep::metrics::Metrics;
-use flexsweep::simulate::{ModelRun, Outcome, Scenario};
+use flexsweep::simulate::{Outcome, Scenario};
 use std::path::Path;
 
-fn paper_with(sets: &[(&str, &str)]) -> Scenario {
-    let text = std::fs::read_to_string("sweeps/paper.toml").expect("sweeps/paper.toml");
-    let sets: Vec<(String, String)> = sets
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-    let cfg = Config::from_toml_str(&text, "paper.toml", Path::new("sweeps"), &sets)
-        .expect("paper config");
-    Scenario::from_config(&cfg).expect("paper scenario")
-}
-
-/// `(name, value)` of every scalar metric, per joint where it has joints (`Option`s as 0/1 flag
-/// and value).
-fn flat(m: &Metrics) -> Vec<(String, f64)> {
-    let mut v = Vec::new();
-    let mut per = |name: &str, xs: &[f64]| {
-        for (j, x) in xs.iter().enumerate() {
-            v.push((format!("{name}_{}", j + 1), *x));
-        }
-    };
-    per("err_max", &m.err_max);
-    per("err_pct", &m.err_pct);
-    per("paper_err", &m.paper_err);
-    per("defl_max", &m.defl_max);
-    per("tau_peak", &m.tau_peak);
-    per("tau_rms", &m.tau_rms);
-    per("stress_max", &m.stress_max);
-    v.push(("tip_err_max".into(), m.tip_err_max));
-    v.push(("tip_err_tf".into(), m.tip_err_tf));
-    v.push(("work_net".into(), m.work_net));
-    v.push(("work_pos".into(), m.work_pos));
-    v.push((
-        "residual_rigid_amp".into(),
-        m.residual_rigid_amp.unwrap_or(f64::INFINITY),
-    ));
-    v.push(("defl_ratio_max".into(), m.defl_ratio_max));
-    v.push((
-        "residual_amp".into(),
-        m.residual_amp.unwrap_or(f64::INFINITY),
-    ));
-    v.push(("settle_time".into(), m.settle_time.unwrap_or(f64::INFINITY)));
-    v.push((
-        "settled".into(),
-        m.settled.map(|s| s as u8 as f64).unwrap_or(-1.0),
-    ));
-    v
-}
+mod common;
+use common::{cpu, flat, gpu, key, measure, paper_with};
 
 /// Largest relative difference over the metrics of two runs, `|a - b| / (abs + rel |b|)`
 /// style: returns the worst `|a - b| - (abs + rel |b|)` violation as (name, a, b) if any.
@@ -78,10 +33,6 @@ fn compare(a: &Metrics, b: &Metrics, abs: f64, rel: f64) -> Result<f64, String> 
         return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
     }
     Ok(worst)
-}
-
-fn cpu(s: &Scenario, model: &str) -> ModelRun {
-    s.simulate(model, false).expect("cpu simulate")
 }
 
 fn short_modal(extra: &[(&str, &str)]) -> Scenario {
@@ -369,28 +320,6 @@ fn pack_refuses_what_the_kernel_cannot_run() {
     ));
 }
 
-/// Per-metric worst differences `(abs, rel)` of `a` against `b`, for measuring tolerances.
-fn measure(acc: &mut Vec<(String, f64, f64)>, a: &Metrics, b: &Metrics) {
-    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
-        let key = name
-            .trim_end_matches(|c: char| c == '_' || c.is_ascii_digit())
-            .to_string();
-        let d = if x == y || (x.is_nan() && y.is_nan()) {
-            0.0
-        } else {
-            (x - y).abs()
-        };
-        let r = if y.abs() > 0.0 { d / y.abs() } else { d };
-        match acc.iter_mut().find(|e| e.0 == key) {
-            Some(e) => {
-                e.1 = e.1.max(d);
-                e.2 = e.2.max(r);
-            }
-            None => acc.push((key, d, r)),
-        }
-    }
-}
-
 /// The twin in f32 (the GPU's arithmetic) against itself in f64: prints the measured
 /// differences per metric and checks them against the tolerances the GPU is held to.
 #[test]
@@ -432,8 +361,7 @@ fn tolerance(key: &str) -> (f64, f64) {
 /// Every metric of `a` (GPU) within the stated tolerances of `b` (CPU, f64).
 fn within_tolerances(a: &Metrics, b: &Metrics) -> Result<(), String> {
     for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
-        let key = name.trim_end_matches(|c: char| c == '_' || c.is_ascii_digit());
-        let (abs, rel) = tolerance(key);
+        let (abs, rel) = tolerance(key(name));
         if x == y || (x.is_nan() && y.is_nan()) {
             continue;
         }
@@ -448,24 +376,6 @@ fn within_tolerances(a: &Metrics, b: &Metrics) -> Result<(), String> {
         return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
     }
     Ok(())
-}
-
-/// A context on any adapter (lavapipe included), or None with the skip line; with
-/// SWEEP_REQUIRE_GPU=1 no adapter is a failure.
-fn gpu() -> Option<GpuContext> {
-    match GpuContext::new(true) {
-        Ok(ctx) => {
-            eprintln!("adapter: {:?}", ctx.adapter_summary());
-            Some(ctx)
-        }
-        Err(e) => {
-            if std::env::var("SWEEP_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-                panic!("SWEEP_REQUIRE_GPU=1 but no GPU adapter: {e}");
-            }
-            eprintln!("skipped: no GPU adapter ({e})");
-            None
-        }
-    }
 }
 
 /// The diverging point: a step far beyond RK4's stability limit.
@@ -625,7 +535,7 @@ fn gpu_matches_its_f32_twin() {
         );
         measure(&mut measured, a, b);
         for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
-            let key = name.trim_end_matches(|c: char| c == '_' || c.is_ascii_digit());
+            let key = key(name);
             let (abs, rel) = GPU_TWIN_TOLERANCES
                 .iter()
                 .find(|t| t.0 == key)
