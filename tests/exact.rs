@@ -385,15 +385,30 @@ fn series_gap(a: &[Sample], b: &[Sample]) -> [f64; 3] {
     gap
 }
 
-fn err_max_table(runs: &[(Metrics, Vec<Sample>)]) -> [Vec<f64>; 3] {
-    [
+const NAMES: [&str; 3] = ["joint 1", "joint 2", "tip"];
+
+/// The paper's FF exact case on three meshes: per quantity (joint 1, joint 2, tip) `err_max`
+/// on each mesh, and the series gaps between the first two and the last two meshes; printed.
+fn mesh_study(elements: [usize; 3], sets: &[(&str, &str)]) -> ([Vec<f64>; 3], [f64; 3], [f64; 3]) {
+    let runs: Vec<_> = elements.iter().map(|&n| paper_ff_exact(n, sets)).collect();
+    let (g1, g2) = (
+        series_gap(&runs[0].1, &runs[1].1),
+        series_gap(&runs[1].1, &runs[2].1),
+    );
+    let table = [
         runs.iter().map(|r| r.0.err_max[0]).collect(),
         runs.iter().map(|r| r.0.err_max[1]).collect(),
-        runs.iter().map(|r| r.0.tip_err_max).collect(),
-    ]
+        runs.iter().map(|r| r.0.tip_err_max).collect::<Vec<f64>>(),
+    ];
+    let [a, b, c] = elements;
+    for k in 0..3 {
+        println!(
+            "{}: err_max at {a}, {b}, {c} elements {:?}; series gap {a}-{b} {:.4e}, {b}-{c} {:.4e}",
+            NAMES[k], table[k], g1[k], g2[k]
+        );
+    }
+    (table, g1, g2)
 }
-
-const NAMES: [&str; 3] = ["joint 1", "joint 2", "tip"];
 
 #[test]
 fn the_paper_ff_case_converges_at_first_order_with_massless_hubs() {
@@ -403,17 +418,8 @@ fn the_paper_ff_case_converges_at_first_order_with_massless_hubs() {
     // mesh that resolves N modes misses ~1/N of it: the joint angles converge at first order
     // in the element size. The series must converge (each gap shrinks when the mesh is
     // halved), and with them err_max (by at most the gap).
-    let runs: Vec<_> = [2, 4, 8].iter().map(|&n| paper_ff_exact(n, &[])).collect();
-    let (g1, g2) = (
-        series_gap(&runs[0].1, &runs[1].1),
-        series_gap(&runs[1].1, &runs[2].1),
-    );
-    let table = err_max_table(&runs);
+    let (table, g1, g2) = mesh_study([2, 4, 8], &[]);
     for k in 0..3 {
-        println!(
-            "{}: err_max at 2, 4, 8 elements {:?}; series gap 2-4 {:.4e}, 4-8 {:.4e}",
-            NAMES[k], table[k], g1[k], g2[k]
-        );
         assert!(g2[k] < 0.75 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
         assert!((table[k][2] - table[k][1]).abs() <= g2[k] + 1e-12);
     }
@@ -438,21 +444,9 @@ fn with_rotary_inertia_at_the_driven_ends_err_max_converges_at_second_order() {
         ("arm.joints.1.hub_inertia", "0.003"),
         ("arm.joints.1.motor_inertia", "0.003"),
     ];
-    let runs: Vec<_> = [2, 4, 8]
-        .iter()
-        .map(|&n| paper_ff_exact(n, &inertia))
-        .collect();
-    let (g1, g2) = (
-        series_gap(&runs[0].1, &runs[1].1),
-        series_gap(&runs[1].1, &runs[2].1),
-    );
-    let table = err_max_table(&runs);
+    let (table, g1, g2) = mesh_study([2, 4, 8], &inertia);
     for k in 0..3 {
         let e = &table[k];
-        println!(
-            "{}: err_max at 2, 4, 8 elements {e:?}; series gap 2-4 {:.4e}, 4-8 {:.4e}",
-            NAMES[k], g1[k], g2[k]
-        );
         assert!(g2[k] < 0.35 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
         let (d1, d2) = ((e[1] - e[0]).abs(), (e[2] - e[1]).abs());
         assert!(d2 < 0.35 * d1, "{}: {e:?}", NAMES[k]);
@@ -466,17 +460,8 @@ fn err_max_of_joint_1_extrapolates_to_one_limit_from_4_8_and_16_elements() {
     // The paper's FF case itself, where joint 1 converges at first order: err_max(N) ~
     // e_inf + C/N, so the Richardson limits 2 e(2N) - e(N) from 4-8 and from 8-16 elements
     // must agree, and the series gaps keep shrinking.
-    let runs: Vec<_> = [4, 8, 16].iter().map(|&n| paper_ff_exact(n, &[])).collect();
-    let (g1, g2) = (
-        series_gap(&runs[0].1, &runs[1].1),
-        series_gap(&runs[1].1, &runs[2].1),
-    );
-    let table = err_max_table(&runs);
+    let (table, g1, g2) = mesh_study([4, 8, 16], &[]);
     for k in 0..3 {
-        println!(
-            "{}: err_max at 4, 8, 16 elements {:?}; series gap 4-8 {:.4e}, 8-16 {:.4e}",
-            NAMES[k], table[k], g1[k], g2[k]
-        );
         assert!(g2[k] < 0.75 * g1[k], "{}: {g1:?} {g2:?}", NAMES[k]);
     }
     let e = &table[0];
