@@ -779,8 +779,24 @@ fn run_bench(
         .collect();
     // One measurement per row: on the smallest grid 1 thread (point form, compiled, batched) and
     // all threads with the point form; on every grid all threads compiled, batched and the GPU.
-    let per_case =
-        points.len().max(1) * (2 + usize::from(gpu.is_some())) + 1 + 3 * usize::from(threads > 1);
+    // A chain with an exact link runs in the point form whatever form is asked: only that row
+    // is measured, and the GPU is compared with it.
+    let exact = Config::load(file, &[])
+        .map_err(Failure::input)?
+        .arm
+        .links
+        .iter()
+        .any(|l| l.kinematics == Kinematics::Exact);
+    let cpu_form = if exact {
+        RhsForm::Points
+    } else {
+        RhsForm::Compiled
+    };
+    let per_case = if exact {
+        points.len().max(1) * (1 + usize::from(gpu.is_some())) + usize::from(threads > 1)
+    } else {
+        points.len().max(1) * (2 + usize::from(gpu.is_some())) + 1 + 3 * usize::from(threads > 1)
+    };
     let progress = BenchProgress::new(cases.len() * per_case);
     for (name, sets) in cases {
         let mut sets = sets;
@@ -801,16 +817,23 @@ fn run_bench(
             // baseline and today's scalar path beside the compiled one.
             // (threads, form, batched in SIMD lanes)
             let mut plan: Vec<(usize, Option<RhsForm>, bool)> = vec![];
-            if k == 0 {
-                if threads > 1 {
+            if exact {
+                if k == 0 && threads > 1 {
                     plan.push((1, Some(RhsForm::Points), false));
-                    plan.push((1, Some(RhsForm::Compiled), false));
-                    plan.push((1, Some(RhsForm::Compiled), true));
                 }
                 plan.push((threads, Some(RhsForm::Points), false));
+            } else {
+                if k == 0 {
+                    if threads > 1 {
+                        plan.push((1, Some(RhsForm::Points), false));
+                        plan.push((1, Some(RhsForm::Compiled), false));
+                        plan.push((1, Some(RhsForm::Compiled), true));
+                    }
+                    plan.push((threads, Some(RhsForm::Points), false));
+                }
+                plan.push((threads, Some(RhsForm::Compiled), false));
+                plan.push((threads, Some(RhsForm::Compiled), true));
             }
-            plan.push((threads, Some(RhsForm::Compiled), false));
-            plan.push((threads, Some(RhsForm::Compiled), true));
             if gpu.is_some() {
                 plan.push((0, None, false));
             }
@@ -831,7 +854,7 @@ fn run_bench(
                     (None, None) => continue,
                 };
                 // the GPU against the fastest CPU path on all threads (batched where it pays)
-                if form == Some(RhsForm::Compiled) && t == threads {
+                if form == Some(cpu_form) && t == threads {
                     cpu_all = Some(cpu_all.unwrap_or(0.0).max(r.steps_per_s));
                 }
                 let ratio = match (form, cpu_all) {
@@ -854,7 +877,7 @@ fn run_bench(
     }
     progress.finish();
     println!(
-        "vs cpu: GPU steps x sims/s over the fastest compiled CPU row (scalar or batched) on {threads} threads, same grid"
+        "vs cpu: GPU steps x sims/s over the fastest compiled CPU row (scalar or batched) on {threads} threads, same grid (the point form where a link is exact)"
     );
     Ok(())
 }
