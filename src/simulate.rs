@@ -699,34 +699,8 @@ impl Scenario {
         let mut series = record_series.then(Series::default);
         let lengths: Vec<f64> = chain.links.iter().map(|l| l.length).collect();
         let stops = self.stops();
-        // A sample at a stop reports the right limit: the pieces the next interval's steps use
-        // (the same choice as `ArmOde::enter_interval`), and past the last stop those after it.
-        let grid = crate::integrate::stop_grid(0.0, self.t_end, &stops);
-        let piece_for_sample = |t: f64, at_stop: bool| {
-            if !at_stop {
-                return t;
-            }
-            let next = grid.partition_point(|&g| g <= t);
-            match grid.get(next) {
-                Some(&b) => 0.5 * (t + b),
-                None => self.trajectory.piece_after(t),
-            }
-        };
-        // The pieces of the interval that ends at the stop `t` (its left limit), for closing the
-        // integrals over the last step: the torque jumps where the reference acceleration does.
-        let piece_before = |t: f64| {
-            let at = grid.partition_point(|&g| g < t);
-            0.5 * (grid[at.saturating_sub(1)] + t)
-        };
+        let pieces = SamplePieces::new(self, &stops);
         let mut left = Sample::new(nq);
-        // Only a stop on a kink of the reference can have a torque jump: the others (sample
-        // times) reuse the right limit instead of evaluating the same torque twice.
-        let kinks = self.trajectory.kinks();
-        let on_kink = |t: f64| {
-            let tol = 1e-12 * (1.0 + t.abs());
-            let i = kinks.partition_point(|&k| k < t - tol);
-            kinks.get(i).is_some_and(|&k| k <= t + tol)
-        };
         let result = integrate(
             &method,
             &mut ode,
@@ -736,11 +710,11 @@ impl Scenario {
             &stops,
             self.max_steps,
             |t, y, at_stop| {
-                if let Err(e) = probe.sample(t, piece_for_sample(t, at_stop), y, &mut sample) {
+                if let Err(e) = probe.sample(t, pieces.for_sample(t, at_stop), y, &mut sample) {
                     return Control::Stop(e.0);
                 }
-                if at_stop && t > 0.0 && on_kink(t) {
-                    if let Err(e) = probe.sample(t, piece_before(t), y, &mut left) {
+                if at_stop && t > 0.0 && pieces.on_kink(t) {
+                    if let Err(e) = probe.sample(t, pieces.before(t), y, &mut left) {
                         return Control::Stop(e.0);
                     }
                     sample.tau_left.copy_from_slice(&left.tau);
@@ -897,6 +871,50 @@ pub fn lane_key(scenario: &Scenario, model: &str) -> Option<String> {
         scenario.max_steps,
         std::mem::discriminant(&scenario.actuation),
     ))
+}
+
+/// Which trajectory piece a sample at time `t` evaluates, for the scalar and the lanes runner
+/// alike: a sample at a stop reports the right limit (the pieces the next interval's steps use,
+/// the same choice as `ArmOde::enter_interval`; past the last stop those after it), and at a
+/// kink of the reference, where the torque jumps, also the left limit that closes the integrals
+/// over the step ending there. Other stops (sample times) reuse the right limit.
+struct SamplePieces<'a> {
+    grid: Vec<f64>,
+    kinks: Vec<f64>,
+    trajectory: &'a crate::trajectory::Trajectory,
+}
+
+impl<'a> SamplePieces<'a> {
+    fn new(s: &'a Scenario, stops: &[f64]) -> Self {
+        SamplePieces {
+            grid: crate::integrate::stop_grid(0.0, s.t_end, stops),
+            kinks: s.trajectory.kinks(),
+            trajectory: &s.trajectory,
+        }
+    }
+
+    fn for_sample(&self, t: f64, at_stop: bool) -> f64 {
+        if !at_stop {
+            return t;
+        }
+        let next = self.grid.partition_point(|&g| g <= t);
+        match self.grid.get(next) {
+            Some(&b) => 0.5 * (t + b),
+            None => self.trajectory.piece_after(t),
+        }
+    }
+
+    /// The pieces of the interval that ends at the stop `t` (its left limit).
+    fn before(&self, t: f64) -> f64 {
+        let at = self.grid.partition_point(|&g| g < t);
+        0.5 * (self.grid[at.saturating_sub(1)] + t)
+    }
+
+    fn on_kink(&self, t: f64) -> bool {
+        let tol = 1e-12 * (1.0 + t.abs());
+        let i = self.kinks.partition_point(|&k| k < t - tol);
+        self.kinks.get(i).is_some_and(|&k| k <= t + tol)
+    }
 }
 
 /// `model` of every scenario of `points`, metrics only: each result is what
@@ -1419,40 +1437,21 @@ fn run_lanes<L: Lane>(
     let mut lefts: Vec<Sample> = (0..nl).map(|_| Sample::new(nq)).collect();
     let mut scratch = vec![0.0; n];
     let stops = base.stops();
-    let grid = crate::integrate::stop_grid(0.0, base.t_end, &stops);
-    let piece_for_sample = |t: f64, at_stop: bool| {
-        if !at_stop {
-            return t;
-        }
-        let next = grid.partition_point(|&g| g <= t);
-        match grid.get(next) {
-            Some(&b) => 0.5 * (t + b),
-            None => base.trajectory.piece_after(t),
-        }
-    };
-    let piece_before = |t: f64| {
-        let at = grid.partition_point(|&g| g < t);
-        0.5 * (grid[at.saturating_sub(1)] + t)
-    };
-    let kinks = base.trajectory.kinks();
-    let on_kink = |t: f64| {
-        let tol = 1e-12 * (1.0 + t.abs());
-        let i = kinks.partition_point(|&k| k < t - tol);
-        kinks.get(i).is_some_and(|&k| k <= t + tol)
-    };
+    let pieces = SamplePieces::new(base, &stops);
+    let grid = &pieces.grid;
     // The observer of `simulate_chain_form`, lane by lane; a lane it would stop is marked.
     let mut observe = |ode: &mut LaneOde<L>, t: f64, y: &[L], at_stop: bool| {
         ode.sample(
             t,
-            piece_for_sample(t, at_stop),
+            pieces.for_sample(t, at_stop),
             y,
             preps,
             &mut samples,
             &mut scratch,
         );
-        let left = at_stop && t > 0.0 && on_kink(t);
+        let left = at_stop && t > 0.0 && pieces.on_kink(t);
         if left {
-            ode.sample(t, piece_before(t), y, preps, &mut lefts, &mut scratch);
+            ode.sample(t, pieces.before(t), y, preps, &mut lefts, &mut scratch);
         }
         for i in 0..nl {
             let s = &mut samples[i];
