@@ -382,17 +382,24 @@ fn mb_points(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u32
 
 // GPU twin: src/backend/twin.rs fn mb_link_end must change together
 fn mb_link_end(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u32, n_points: u32) {
-    let nq = K_NQ;
     let base = tb + base_off;
-    let g = pj_g;
-    let e_end = e_off + dim;
     let fs = K_FS != 0u && dim > 0u;
     let rec = link_record(dim);
     let tip = base + L_HEAD + n_points * rec;
     let av = point_kinematics(rigid, ndof, tip, dim, e_off, fs, mb_c, mb_sn, mb_phid, mb_acox, mb_acoy);
+    mb_link_tip(rigid, ndof, i, base, dim, e_off, tip + rec, av);
+}
+
+// GPU twin: src/backend/twin.rs fn mb_link_tip must change together
+// The end of link i once its tip's acceleration `av` is known (mb_link_end, ex_link): the tip
+// mass, the origin of the next link (a_c and the Jacobian), its frame (the tip slope, from the
+// row at `row`) and the tip inertia.
+fn mb_link_tip(rigid: bool, ndof: u32, i: u32, base: u32, dim: u32, e_off: u32, row: u32, av: vec2<f32>) {
+    let nq = K_NQ;
+    let e_end = e_off + dim;
     let tip_mass = tab(base + L_TIP_MASS);
     if (tip_mass > 0.0) {
-        accumulate(ndof, i, nq, e_end, tip_mass, av.x, av.y + g);
+        accumulate(ndof, i, nq, e_end, tip_mass, av.x, av.y + pj_g);
     }
     mb_acox = av.x;
     mb_acoy = av.y;
@@ -403,7 +410,6 @@ fn mb_link_end(rigid: bool, ndof: u32, i: u32, base_off: u32, dim: u32, e_off: u
         joy[kk] = jy[kk];
     }
     if (dim > 0u) {
-        let row = tip + rec;
         var slope = 0.0;
         var sloped = 0.0;
         for (var kk = 0u; kk < dim; kk++) {
@@ -533,34 +539,8 @@ fn ex_link(rigid: bool, ndof: u32, i: u32, base_off: u32, ex_off: u32, dim: u32,
         ex_jy[a] = ex_jby[a];
     }
     let av = ex_compose(ndof, dim, e_off, b);
-    let tip_mass = tab(base + L_TIP_MASS);
-    if (tip_mass > 0.0) {
-        accumulate(ndof, i, nq, e_end, tip_mass, av.x, av.y + g);
-    }
-    mb_acox = av.x;
-    mb_acoy = av.y;
-    let n_active = i + 1u + e_end - nq;
-    for (var ia = 0u; ia < n_active; ia++) {
-        let kk = active_column(ia, i, nq);
-        jox[kk] = jx[kk];
-        joy[kk] = jy[kk];
-    }
-    // The tip slope theta(L): the tip-slope row after the (only) tip record.
-    let row = base + L_HEAD + link_record(dim);
-    var slope = 0.0;
-    var sloped = 0.0;
-    for (var kk = 0u; kk < dim; kk++) {
-        let r = tab(row + kk);
-        slope += r * coord(rigid, e_off + kk);
-        sloped += r * vel(rigid, e_off + kk);
-        a_phi[e_off + kk] = r;
-    }
-    mb_phi += slope;
-    mb_phid += sloped;
-    let tip_inertia = tab(base + L_TIP_INERTIA);
-    if (tip_inertia > 0.0) {
-        add_rotary(ndof, i, nq, e_end, tip_inertia);
-    }
+    // The tip slope theta(L) is the tip-slope row after the (only) tip record.
+    mb_link_tip(rigid, ndof, i, base, dim, e_off, base + L_HEAD + link_record(dim), av);
 }
 
 // GPU twin: src/backend/twin.rs fn cl_tensor must change together

@@ -656,13 +656,7 @@ fn mb_link_end<F: Real>(
     e_off: usize,
     n_points: usize,
 ) {
-    let z = F::of(0.0);
-    let nq = job.h.n_joints as usize;
     let base = job.h.table_base as usize + base_off;
-    let g = s.pj_g;
-    // Elastic coordinates are contiguous from nq, and a rigid link's e_off is where the
-    // elastic coordinates of the links before it end.
-    let e_end = e_off + dim;
     let fs = job.h.foreshortening != 0 && dim > 0;
     let rec = link_record(job, dim);
     let tip = base + L_HEAD + n_points * rec;
@@ -670,9 +664,35 @@ fn mb_link_end<F: Real>(
     let (ax, ay) = point_kinematics(
         job, s, which, ndof, tip, dim, e_off, fs, c, sn, phid, acox, acoy,
     );
+    mb_link_tip(job, s, which, ndof, i, base, dim, e_off, tip + rec, ax, ay);
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn mb_link_tip must change together
+/// The end of link `i` once its tip's acceleration `(ax, ay)` is known ([`mb_link_end`],
+/// [`ex_link`]): the tip mass, the origin of the next link (`a_c` and the Jacobian), its frame
+/// (the tip slope, from the row at `row`) and the tip inertia.
+#[allow(clippy::too_many_arguments)]
+fn mb_link_tip<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    ndof: usize,
+    i: usize,
+    base: usize,
+    dim: usize,
+    e_off: usize,
+    row: usize,
+    ax: F,
+    ay: F,
+) {
+    let z = F::of(0.0);
+    let nq = job.h.n_joints as usize;
+    // Elastic coordinates are contiguous from nq, and a rigid link's e_off is where the
+    // elastic coordinates of the links before it end.
+    let e_end = e_off + dim;
     let tip_mass = job.tab(base + L_TIP_MASS);
     if tip_mass > z {
-        accumulate(s, ndof, i, nq, e_end, tip_mass, ax, ay + g);
+        accumulate(s, ndof, i, nq, e_end, tip_mass, ax, ay + s.pj_g);
     }
     s.mb_acox = ax;
     s.mb_acoy = ay;
@@ -682,7 +702,6 @@ fn mb_link_end<F: Real>(
         s.joy[k] = s.jy[k];
     }
     if dim > 0 {
-        let row = tip + rec;
         let (mut slope, mut sloped) = (z, z);
         for k in 0..dim {
             let r = job.tab(row + k);
@@ -827,32 +846,9 @@ fn ex_link<F: Real>(
         s.ex_jy[a] = s.ex_jby[a];
     }
     let (ax, ay) = ex_compose(s, ndof, dim, e_off, &b);
-    let tip_mass = job.tab(base + L_TIP_MASS);
-    if tip_mass > z {
-        accumulate(s, ndof, i, nq, e_end, tip_mass, ax, ay + g);
-    }
-    s.mb_acox = ax;
-    s.mb_acoy = ay;
-    for ia in 0..(i + 1 + e_end - nq) {
-        let k = active_column(ia, i, nq);
-        s.jox[k] = s.jx[k];
-        s.joy[k] = s.jy[k];
-    }
-    // The tip slope theta(L): the tip-slope row after the (only) tip record.
+    // The tip slope theta(L) is the tip-slope row after the (only) tip record.
     let row = base + L_HEAD + link_record(job, dim);
-    let (mut slope, mut sloped) = (z, z);
-    for k in 0..dim {
-        let r = job.tab(row + k);
-        slope += r * coord(s, which, e_off + k);
-        sloped += r * vel(s, which, e_off + k);
-        s.a_phi[e_off + k] = r;
-    }
-    s.mb_phi += slope;
-    s.mb_phid += sloped;
-    let tip_inertia = job.tab(base + L_TIP_INERTIA);
-    if tip_inertia > z {
-        add_rotary(s, ndof, i, nq, e_end, tip_inertia);
-    }
+    mb_link_tip(job, s, which, ndof, i, base, dim, e_off, row, ax, ay);
 }
 
 // GPU twin: shaders/arm_rk4.wgsl fn cl_tensor must change together
