@@ -13,6 +13,9 @@ use flexsweep::trajectory::Trajectory;
 use nalgebra::DMatrix;
 use std::path::Path;
 
+mod common;
+use common::elastica_config;
+
 fn config(text: &str, sets: &[(&str, &str)]) -> Result<Config, String> {
     let sets: Vec<(String, String)> = sets
         .iter()
@@ -35,38 +38,6 @@ fn metrics(s: &Scenario, model: &str) -> Metrics {
     let run = s.simulate(model, false).unwrap();
     assert_eq!(run.outcome, Outcome::Completed, "{model}");
     run.metrics.unwrap()
-}
-
-/// A horizontal cantilever of `EI = 1 N m^2`, `L = 1 m`, near-massless (`rho A = 1e-8 kg/m`),
-/// with a payload of weight `P = k EI / L^2` at its tip.
-fn elastica_config(k: f64, elements: usize, kinematics: &str) -> String {
-    let link_mass = 1e-6 * 1e-2 * 1.0;
-    let payload = k / 9.81;
-    format!(
-        r#"
-[arm]
-g = 9.81
-payload_ratio = {ratio}
-[[arm.links]]
-length = 1.0
-E = 1.0e3
-I = 1.0e-3
-rho = 1.0e-6
-area = 1.0e-2
-elements = {elements}
-kinematics = "{kinematics}"
-[[arm.joints]]
-[trajectory]
-profile = "quintic"
-q_start = [0.0]
-q_end = [0.1]
-t_f = 1.0
-[simulation]
-models = ["F"]
-initial = "static"
-"#,
-        ratio = payload / link_mass
-    )
 }
 
 /// Tip deflection (down, positive) and shortening of the static state, over `L`.

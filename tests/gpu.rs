@@ -1,7 +1,6 @@
 //! The GPU backend against the trusted CPU path: the packed twin in f64 (to rounding), the
 //! twin in f32 (the GPU's precision), and the WGSL kernel on whatever adapter exists.
 
-use flexsweep::backend::gpu::TOLERANCES;
 use flexsweep::backend::packed::{pack, Packed, Unsupported};
 use flexsweep::backend::twin;
 use flexsweep::config::Config;
@@ -10,7 +9,7 @@ use flexsweep::simulate::{Outcome, Scenario};
 use std::path::Path;
 
 mod common;
-use common::{cpu, flat, gpu, key, measure, paper_with};
+use common::{cpu, flat, gpu, gpu_tolerance, key, measure, paper_with, twin_f32_and_f64, within};
 
 /// Largest relative difference over the metrics of two runs, `|a - b| / (abs + rel |b|)`
 /// style: returns the worst `|a - b| - (abs + rel |b|)` violation as (name, a, b) if any.
@@ -326,22 +325,7 @@ fn pack_refuses_what_the_kernel_cannot_run() {
 fn twin_f32_within_tolerances_of_f64() {
     let mut acc = Vec::new();
     for c in grid() {
-        let job = pack(&c.scenario, c.model).expect("pack");
-        let hi = twin::simulate::<f64>(&job, 997);
-        let lo = twin::simulate::<f32>(&job, 997);
-        assert_eq!(lo.outcome, Outcome::Completed, "{}", c.name);
-        let (a, b) = (lo.metrics.as_ref().unwrap(), hi.metrics.as_ref().unwrap());
-        let mut one = Vec::new();
-        measure(&mut one, a, b);
-        eprintln!(
-            "{}: {:?}",
-            c.name,
-            one.iter()
-                .filter(|e| e.1 > 0.0)
-                .map(|e| format!("{} {:.1e}/{:.1e}", e.0, e.1, e.2))
-                .collect::<Vec<_>>()
-        );
-        measure(&mut acc, a, b);
+        let (a, b) = &twin_f32_and_f64(c.name, &c.scenario, c.model, &mut acc);
         within_tolerances(a, b).unwrap_or_else(|e| panic!("{}: {e}", c.name));
     }
     for (k, d, r) in &acc {
@@ -349,33 +333,9 @@ fn twin_f32_within_tolerances_of_f64() {
     }
 }
 
-/// The tolerance `(abs, rel)` of a metric key.
-fn tolerance(key: &str) -> (f64, f64) {
-    TOLERANCES
-        .iter()
-        .find(|t| t.0 == key)
-        .map(|t| (t.1, t.2))
-        .unwrap_or_else(|| panic!("no tolerance for {key}"))
-}
-
 /// Every metric of `a` (GPU) within the stated tolerances of `b` (CPU, f64).
 fn within_tolerances(a: &Metrics, b: &Metrics) -> Result<(), String> {
-    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
-        let (abs, rel) = tolerance(key(name));
-        if x == y || (x.is_nan() && y.is_nan()) {
-            continue;
-        }
-        let d = (x - y).abs();
-        if d.is_nan() || d > abs + rel * y.abs() {
-            return Err(format!(
-                "{name}: gpu {x:e} vs cpu {y:e} (diff {d:.2e}, allowed {abs:e} + {rel:e} |cpu|)"
-            ));
-        }
-    }
-    if a.yielded != b.yielded {
-        return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
-    }
-    Ok(())
+    within(a, b, &gpu_tolerance).map(|_| ())
 }
 
 /// The diverging point: a step far beyond RK4's stability limit.

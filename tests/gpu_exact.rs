@@ -3,14 +3,12 @@
 //! against its f32 twin and the CPU on whatever adapter exists (skipped with a notice when
 //! there is none; a failure when SWEEP_REQUIRE_GPU=1).
 
-use flexsweep::backend::gpu::TOLERANCES;
 use flexsweep::backend::packed::{pack, Packed, FORM_COMPILED, FORM_EXACT, FORM_POINTS};
 use flexsweep::backend::twin;
-use flexsweep::metrics::Metrics;
 use flexsweep::simulate::{Outcome, Scenario};
 
 mod common;
-use common::{cpu, flat, gpu, key, measure, paper_with};
+use common::{cpu, gpu, gpu_tolerance, measure, paper_with, twin_f32_and_f64, within};
 
 /// The paper arm with both links exact and `sets` on top.
 fn exact(sets: &[(&'static str, &'static str)]) -> Scenario {
@@ -95,39 +93,6 @@ fn grid() -> Vec<Case> {
     ]
 }
 
-/// Every metric of `a` within `abs + rel |b|` of `b`, per metric key from `tol`; returns the
-/// worst relative difference, or the first violation.
-fn within(a: &Metrics, b: &Metrics, tol: &dyn Fn(&str) -> (f64, f64)) -> Result<f64, String> {
-    let mut worst: f64 = 0.0;
-    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
-        if x == y || (x.is_nan() && y.is_nan()) {
-            continue;
-        }
-        let (abs, rel) = tol(key(name));
-        let d = (x - y).abs();
-        if d.is_nan() || d > abs + rel * y.abs() {
-            return Err(format!(
-                "{name}: {x:e} vs {y:e} (diff {d:.2e}, allowed {abs:e} + {rel:e} |b|)"
-            ));
-        }
-        if y.abs() > 0.0 {
-            worst = worst.max(d / y.abs());
-        }
-    }
-    if a.yielded != b.yielded {
-        return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
-    }
-    Ok(worst)
-}
-
-fn gpu_tolerance(k: &str) -> (f64, f64) {
-    TOLERANCES
-        .iter()
-        .find(|t| t.0 == k)
-        .map(|t| (t.1, t.2))
-        .unwrap_or_else(|| panic!("no tolerance for {k}"))
-}
-
 /// An exact link packs in its own form, with no floating-frame point records; the other
 /// links of its chain and the rigid reference chain in the point form (the CPU's choice for
 /// a chain with an exact link); a chain without one keeps the compiled form.
@@ -200,22 +165,7 @@ fn twin_f32_within_gpu_tolerances_on_exact_links() {
     let mut acc = Vec::new();
     let mut failures = Vec::new();
     for c in grid() {
-        let job = pack(&c.scenario, c.model).expect("pack");
-        let hi = twin::simulate::<f64>(&job, 997);
-        let lo = twin::simulate::<f32>(&job, 997);
-        assert_eq!(lo.outcome, Outcome::Completed, "{}", c.name);
-        let (a, b) = (lo.metrics.as_ref().unwrap(), hi.metrics.as_ref().unwrap());
-        let mut one = Vec::new();
-        measure(&mut one, a, b);
-        eprintln!(
-            "{}: {:?}",
-            c.name,
-            one.iter()
-                .filter(|e| e.1 > 0.0)
-                .map(|e| format!("{} {:.1e}/{:.1e}", e.0, e.1, e.2))
-                .collect::<Vec<_>>()
-        );
-        measure(&mut acc, a, b);
+        let (a, b) = &twin_f32_and_f64(c.name, &c.scenario, c.model, &mut acc);
         if let Err(e) = within(a, b, &exact_tolerance) {
             failures.push(format!("{}: {e}", c.name));
         }

@@ -8,10 +8,11 @@ use flexsweep::backend::packed::{
     H_MAX_STEPS, H_N_SEGMENTS, H_SEG_PIECE, H_SEG_STEPS, H_TABLE_BASE, H_TF_SEGMENT, H_WORDS,
     MAX_SEGMENTS,
 };
-use flexsweep::config::Config;
 use flexsweep::simulate::Scenario;
 use naga::valid::{Capabilities, ValidationFlags, Validator};
-use std::path::Path;
+
+mod common;
+use common::paper_with;
 
 fn validate(name: &str, source: &str) -> naga::Module {
     let module = naga::front::wgsl::parse_str(source)
@@ -21,17 +22,6 @@ fn validate(name: &str, source: &str) -> naga::Module {
         .validate(&module)
         .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(source)));
     module
-}
-
-fn paper_with(sets: &[(&str, &str)]) -> Scenario {
-    let text = std::fs::read_to_string("sweeps/paper.toml").expect("sweeps/paper.toml");
-    let sets: Vec<(String, String)> = sets
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-    let cfg = Config::from_toml_str(&text, "paper.toml", Path::new("sweeps"), &sets)
-        .expect("paper config");
-    Scenario::from_config(&cfg).expect("paper scenario")
 }
 
 /// Structures of every kind the kernel is compiled for: rigid, modal, full FE (the loop

@@ -13,6 +13,9 @@ use nalgebra::{DMatrix, DVector};
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 
+mod common;
+use common::elastica_config;
+
 /// RK4 steps over the unit length.
 const STEPS: usize = 4000;
 
@@ -183,34 +186,7 @@ fn config(text: &str) -> Config {
 /// its weight is 5e-9 of the payload's at `k = 20`, less above), with a payload of weight
 /// `P = k EI / L^2` at its tip (as tests/exact.rs builds it).
 fn elastica_chain(k: f64, elements: usize) -> Chain {
-    let link_mass = 1e-6 * 1e-2 * 1.0;
-    let payload = k / 9.81;
-    let text = format!(
-        r#"
-[arm]
-g = 9.81
-payload_ratio = {ratio}
-[[arm.links]]
-length = 1.0
-E = 1.0e3
-I = 1.0e-3
-rho = 1.0e-6
-area = 1.0e-2
-elements = {elements}
-kinematics = "exact"
-[[arm.joints]]
-[trajectory]
-profile = "quintic"
-q_start = [0.0]
-q_end = [0.1]
-t_f = 1.0
-[simulation]
-models = ["F"]
-initial = "static"
-"#,
-        ratio = payload / link_mass
-    );
-    let s = Scenario::from_config(&config(&text)).unwrap();
+    let s = Scenario::from_config(&config(&elastica_config(k, elements, "exact"))).unwrap();
     Chain::new(&s.arm, &[true])
 }
 

@@ -1,10 +1,13 @@
-//! Helpers shared by the GPU test files (`tests/gpu.rs`, `tests/gpu_exact.rs`).
+//! Helpers shared by test files: the paper arm and the elastica cantilever as scenarios, the
+//! metrics of a run as a flat list, and the GPU tests' comparisons and adapter rule.
 #![allow(dead_code)]
 
-use flexsweep::backend::gpu::GpuContext;
+use flexsweep::backend::gpu::{GpuContext, TOLERANCES};
+use flexsweep::backend::packed::pack;
+use flexsweep::backend::twin;
 use flexsweep::config::Config;
 use flexsweep::metrics::Metrics;
-use flexsweep::simulate::{ModelRun, Scenario};
+use flexsweep::simulate::{ModelRun, Outcome, Scenario};
 use std::path::Path;
 
 pub fn paper_with(sets: &[(&str, &str)]) -> Scenario {
@@ -99,4 +102,97 @@ pub fn measure(acc: &mut Vec<(String, f64, f64)>, a: &Metrics, b: &Metrics) {
             None => acc.push((key(name).to_string(), d, r)),
         }
     }
+}
+
+/// A horizontal cantilever of `EI = 1 N m^2`, `L = 1 m`, near-massless (`rho A = 1e-8 kg/m`),
+/// with a payload of weight `P = k EI / L^2` at its tip.
+pub fn elastica_config(k: f64, elements: usize, kinematics: &str) -> String {
+    let link_mass = 1e-6 * 1e-2 * 1.0;
+    let payload = k / 9.81;
+    format!(
+        r#"
+[arm]
+g = 9.81
+payload_ratio = {ratio}
+[[arm.links]]
+length = 1.0
+E = 1.0e3
+I = 1.0e-3
+rho = 1.0e-6
+area = 1.0e-2
+elements = {elements}
+kinematics = "{kinematics}"
+[[arm.joints]]
+[trajectory]
+profile = "quintic"
+q_start = [0.0]
+q_end = [0.1]
+t_f = 1.0
+[simulation]
+models = ["F"]
+initial = "static"
+"#,
+        ratio = payload / link_mass
+    )
+}
+
+/// Every metric of `a` within `abs + rel |b|` of `b`, per metric key from `tol`; returns the
+/// worst relative difference, or the first violation.
+pub fn within(a: &Metrics, b: &Metrics, tol: &dyn Fn(&str) -> (f64, f64)) -> Result<f64, String> {
+    let mut worst: f64 = 0.0;
+    for ((name, x), (_, y)) in flat(a).iter().zip(&flat(b)) {
+        if x == y || (x.is_nan() && y.is_nan()) {
+            continue;
+        }
+        let (abs, rel) = tol(key(name));
+        let d = (x - y).abs();
+        if d.is_nan() || d > abs + rel * y.abs() {
+            return Err(format!(
+                "{name}: {x:e} vs {y:e} (diff {d:.2e}, allowed {abs:e} + {rel:e} |b|)"
+            ));
+        }
+        if y.abs() > 0.0 {
+            worst = worst.max(d / y.abs());
+        }
+    }
+    if a.yielded != b.yielded {
+        return Err(format!("yielded {:?} vs {:?}", a.yielded, b.yielded));
+    }
+    Ok(worst)
+}
+
+/// The tolerance `(abs, rel)` the GPU is held to on a metric key (`gpu::TOLERANCES`).
+pub fn gpu_tolerance(k: &str) -> (f64, f64) {
+    TOLERANCES
+        .iter()
+        .find(|t| t.0 == k)
+        .map(|t| (t.1, t.2))
+        .unwrap_or_else(|| panic!("no tolerance for {k}"))
+}
+
+/// `model` at `scenario` on the twin in f32 (the GPU's arithmetic) and in f64: their metrics
+/// `(f32, f64)`, after printing the measured differences of this case and adding them to `acc`
+/// (see [`measure`]).
+pub fn twin_f32_and_f64(
+    name: &str,
+    scenario: &Scenario,
+    model: &str,
+    acc: &mut Vec<(String, f64, f64)>,
+) -> (Metrics, Metrics) {
+    let job = pack(scenario, model).expect("pack");
+    let hi = twin::simulate::<f64>(&job, 997);
+    let lo = twin::simulate::<f32>(&job, 997);
+    assert_eq!(lo.outcome, Outcome::Completed, "{name}");
+    let (a, b) = (lo.metrics.unwrap(), hi.metrics.unwrap());
+    let mut one = Vec::new();
+    measure(&mut one, &a, &b);
+    eprintln!(
+        "{name}: {:?}",
+        one.iter()
+            .filter(|e| e.1 > 0.0)
+            .map(|e| format!("{} {:.1e}/{:.1e}", e.0, e.1, e.2))
+            .collect::<Vec<_>>()
+    );
+    measure(acc, &a, &b);
+    (a, b)
 }
