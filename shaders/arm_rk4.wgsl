@@ -1103,18 +1103,23 @@ fn td_link(rigid: bool, i: u32, base_off: u32, dim: u32, e_off: u32, n_points: u
         }
         u = -0.5 * accu;
     }
-    let px = tab(base + L_LENGTH) + u;
-    let py = w;
+    td_link_tip(rigid, i, tip + rec, dim, e_off, tab(base + L_LENGTH) + u, w);
+}
+
+// GPU twin: src/backend/twin.rs fn td_link_tip must change together
+// The end of td_link and ex_td_link: the tip at (px, py) in the link's base frame into the
+// arm's, the next frame turned by the tip slope (the row at `row`), and the deflection py.
+fn td_link_tip(rigid: bool, i: u32, row: u32, dim: u32, e_off: u32, px: f32, py: f32) {
     let cs = sin_cos(td_phi);
     td_ox += cs.y * px - cs.x * py;
     td_oy += cs.x * px + cs.y * py;
     var slope = 0.0;
     for (var a = 0u; a < dim; a++) {
-        slope += tab(tip + rec + a) * coord(rigid, e_off + a);
+        slope += tab(row + a) * coord(rigid, e_off + a);
     }
     td_phi += slope;
     if (!rigid) {
-        defl[i] = w;
+        defl[i] = py;
     }
 }
 
@@ -1143,17 +1148,7 @@ fn ex_td_link(rigid: bool, i: u32, base_off: u32, ex_off: u32, dim: u32, e_off: 
             py += kq * cs.x;
         }
     }
-    let cs = sin_cos(td_phi);
-    td_ox += cs.y * px - cs.x * py;
-    td_oy += cs.x * px + cs.y * py;
-    var slope = 0.0;
-    for (var a = 0u; a < dim; a++) {
-        slope += tab(tip + rec + a) * coord(rigid, e_off + a);
-    }
-    td_phi += slope;
-    if (!rigid) {
-        defl[i] = py;
-    }
+    td_link_tip(rigid, i, tip + rec, dim, e_off, px, py);
 }
 
 // GPU twin: src/backend/twin.rs fn tip_and_deflections must change together

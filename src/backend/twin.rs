@@ -1440,17 +1440,36 @@ fn td_link<F: Real>(
         }
         u = F::of(-0.5) * acc;
     }
-    let (px, py) = (job.tab(base + L_LENGTH) + u, w);
+    let px = job.tab(base + L_LENGTH) + u;
+    td_link_tip(job, s, which, i, tip + rec, dim, e_off, px, w);
+}
+
+// GPU twin: shaders/arm_rk4.wgsl fn td_link_tip must change together
+/// The end of [`td_link`] and [`ex_td_link`]: the tip at `(px, py)` in the link's base frame
+/// into the arm's, the next frame turned by the tip slope (the row at `row`), and the
+/// deflection `py`.
+#[allow(clippy::too_many_arguments)]
+fn td_link_tip<F: Real>(
+    job: &Job<F>,
+    s: &mut Scratch<F>,
+    which: Which,
+    i: usize,
+    row: usize,
+    dim: usize,
+    e_off: usize,
+    px: F,
+    py: F,
+) {
     let (sn, c) = s.td_phi.sin_cos();
     s.td_ox += c * px - sn * py;
     s.td_oy += sn * px + c * py;
-    let mut slope = z;
+    let mut slope = F::of(0.0);
     for a in 0..dim {
-        slope += job.tab(tip + rec + a) * coord(s, which, e_off + a);
+        slope += job.tab(row + a) * coord(s, which, e_off + a);
     }
     s.td_phi += slope;
     if which == Which::Model {
-        s.defl[i] = w;
+        s.defl[i] = py;
     }
 }
 
@@ -1473,8 +1492,7 @@ fn ex_td_link<F: Real>(
     let base = job.h.table_base as usize + base_off;
     let ex = job.h.table_base as usize + ex_off;
     s.td_phi += coord(s, which, i);
-    let fs = job.h.foreshortening != 0 && dim > 0;
-    let rec = 2 + dim + if fs { dim * dim } else { 0 };
+    let rec = link_record(job, dim);
     let tip = base + L_HEAD;
     let hh = job.tab(ex + EX_H);
     let (mut px, mut py) = (z, z);
@@ -1491,17 +1509,7 @@ fn ex_td_link<F: Real>(
             py += kq * sq;
         }
     }
-    let (sn, c) = s.td_phi.sin_cos();
-    s.td_ox += c * px - sn * py;
-    s.td_oy += sn * px + c * py;
-    let mut slope = z;
-    for a in 0..dim {
-        slope += job.tab(tip + rec + a) * coord(s, which, e_off + a);
-    }
-    s.td_phi += slope;
-    if which == Which::Model {
-        s.defl[i] = py;
-    }
+    td_link_tip(job, s, which, i, tip + rec, dim, e_off, px, py);
 }
 
 // GPU twin: shaders/arm_rk4.wgsl fn tip_and_deflections must change together
