@@ -4,6 +4,7 @@
 pub mod cost;
 pub mod grid;
 pub mod plan;
+pub mod refine;
 pub mod run;
 pub mod slurm;
 
