@@ -333,7 +333,7 @@ fn bench_names_each_measurement_and_prints_rates_with_3_digits() {
 
 #[test]
 fn rates_are_written_with_3_significant_digits() {
-    use flexsweep::sweep::run::sig3;
+    use flexsweep::output::text::sig3;
     for (x, want) in [
         (0.3, "0.300"),
         (12.345, "12.3"),

@@ -4,9 +4,8 @@
 use std::path::Path;
 
 use flexsweep::config::{from_table, ActuationMode, ConfigError, OneOrMany};
-use flexsweep::sweep::grid::{
-    apply_point, value_as_f64, value_label, Combine, Grid, GridError, SampleMethod,
-};
+use flexsweep::output::table::value_label;
+use flexsweep::sweep::grid::{apply_point, value_as_f64, Combine, Grid, GridError, SampleMethod};
 use toml::{Table, Value};
 
 /// The paper's case study: two links, two joints (and its own `[grid]`).

@@ -1,7 +1,7 @@
 //! Slurm scripts: the array and merge scripts `sweep slurm` renders, their quoting (checked by
 //! running them through bash), validation, and submission against a stand-in `sbatch`.
 
-use flexsweep::sweep::slurm::{render, write_and_submit, SlurmError, SlurmOptions};
+use flexsweep::study::slurm::{render, write_and_submit, SlurmError, SlurmOptions};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;

@@ -31,6 +31,21 @@ pub fn key_unit(path_or_name: &str) -> &'static str {
     }
 }
 
+/// The unit of a metric column (for colour bars and the README's table).
+pub fn metric_unit(column: &str) -> &'static str {
+    let base = column.trim_end_matches(|c: char| c.is_ascii_digit() || c == '_');
+    match base {
+        "err_max" => "rad",
+        "err_pct" | "paper_err" => "%",
+        "tip_err_max" | "tip_err_tf" | "defl_max" | "residual_amp" | "residual_rigid_amp" => "m",
+        "settle_time" | "dt" => "s",
+        "tau_peak" | "tau_rms" => "N m",
+        "work_net" | "work_pos" => "J",
+        "stress_max" => "Pa",
+        _ => "",
+    }
+}
+
 /// An axis label: the name, its unit in brackets, and ", log" on a log-spaced axis:
 /// `vm [rad/s]`, `E [Pa], log`, `payload_ratio`.
 pub fn axis_label(name: &str, path: &str, log: bool) -> String {

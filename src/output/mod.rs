@@ -1,17 +1,59 @@
-//! What a person reads and a program parses: metrics tables, time-series CSV, frequency
-//! tables. It formats results and never computes physics.
+//! What a person reads and a program parses: the tables of a study ([`table`]) and the store
+//! that keeps them ([`store`]), their pictures, boundaries and manifest, progress and terminal
+//! text, metrics tables and time series of one point. It formats and files results; it never
+//! computes physics and never runs a simulation. It reads [`crate::sweep`]'s typed records;
+//! nothing below it reads it.
 
+pub mod boundaries;
 pub mod boundary;
 pub mod campbell;
 pub mod labels;
+pub mod manifest;
+pub mod pictures;
 pub mod plot;
+pub mod progress;
+pub mod readback;
 pub mod redraw;
-pub mod study;
+pub mod store;
+pub mod table;
+pub mod text;
+
+pub use table::fmt_num;
 
 use crate::metrics::{DomainDecision, Metrics};
 use crate::simulate::{ModelRun, Outcome};
 use std::fmt::Write as _;
 use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// An error while writing or reading back the files of a study: which file and why.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
+    move |source| FileError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn csv_io(path: &Path) -> impl Fn(csv::Error) -> FileError + '_ {
+    move |e| FileError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
 
 /// Header of the series CSV: `model,t`, per joint `q_ref_j,q_j,qd_j,tau_j`,
 /// `tip_x,tip_y,tip_ref_x,tip_ref_y`, per link `defl_j`.
@@ -45,19 +87,6 @@ pub fn write_series<W: Write>(out: W, n: usize, runs: &[ModelRun]) -> csv::Resul
     }
     w.flush()?;
     Ok(())
-}
-
-/// Shortest text that reads back as the same f64 (Rust's `Display` and `LowerExp` both
-/// round-trip): plain for 1e-4 <= |v| < 1e9 and zero, scientific otherwise, so that 1.7e-11
-/// is not written with ten leading zeros. Empty when not finite.
-pub fn fmt_num(v: f64) -> String {
-    if !v.is_finite() {
-        String::new()
-    } else if v == 0.0 || (1e-4..1e9).contains(&v.abs()) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
 }
 
 /// A readable per-model metrics table.

@@ -1,9 +1,9 @@
 //! `sweep plot`: pictures redrawn from the files of a finished run (results.csv, domains.csv,
 //! manifest.json), without the study file. It reads tables; it never simulates.
 
+use super::labels::metric_unit;
 use super::plot::{self, MapCell};
 use super::{boundary, labels};
-use crate::sweep::plan::metric_unit;
 use std::path::{Path, PathBuf};
 
 /// Why `sweep plot` could not redraw: the input (exit 2) or the writing (exit 1).
@@ -12,7 +12,7 @@ pub enum RedrawError {
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
     #[error(transparent)]
-    Write(#[from] super::study::StudyError),
+    Write(#[from] super::FileError),
 }
 
 impl RedrawError {
@@ -245,7 +245,7 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 let (Some(ix), Some(iy)) = (index_of(&xs, &r[cx]), index_of(&ys, &r[cy])) else {
                     continue;
                 };
-                let state = super::study::verdict_of(&r[cd], &r[cr]);
+                let state = super::readback::verdict_of(&r[cd], &r[cr]);
                 if rank(state) > rank(cells[iy][ix]) {
                     cells[iy][ix] = state;
                 }
@@ -273,7 +273,7 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 boundary::trace(&field)
                     .into_iter()
                     .map(|c| plot::Curve {
-                        label: super::study::pair_label(c.left, c.right),
+                        label: super::boundaries::pair_label(c.left, c.right),
                         points: c
                             .points
                             .iter()
@@ -417,7 +417,7 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
             let (columns, band, rule) = if domains {
                 let (eps, metric) = rule_of(&dir)?;
                 let truth = crate::simulate::domain_models(n_links)[2].clone();
-                let cols = super::study::domain_metric_columns(&metric, n_links);
+                let cols = super::readback::domain_metric_columns(&metric, n_links);
                 (cols, Some((truth, eps)), Some((eps, metric)))
             } else {
                 match &req.metric {
@@ -456,13 +456,13 @@ pub fn redraw(req: &Request) -> Result<String, RedrawError> {
                 let db = d.header.iter().position(|h| h == "beyond_validity");
                 for r in &d.rows {
                     if let Some(i) = point_at.iter().position(|p| p.as_deref() == Some(&r[dp])) {
-                        cells[i] = super::study::verdict_of(&r[dd], &r[dr]);
+                        cells[i] = super::readback::verdict_of(&r[dd], &r[dr]);
                         beyond[i] = db.is_some_and(|c| &r[c] == "true");
                     }
                 }
             }
             let panels =
-                super::study::profile_panels(&columns, &models, |k, m| values[k][m].clone());
+                super::pictures::profile_panels(&columns, &models, |k, m| values[k][m].clone());
             let title = match rule {
                 Some((eps, metric)) => format!(
                     "speed domains along {}: {metric} of each model, eps = {eps}",

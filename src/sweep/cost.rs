@@ -1,5 +1,5 @@
 //! What a sweep will cost on this machine: the wall-time estimate of `sweep validate`, from a
-//! short calibration rather than a guess.
+//! short calibration rather than a guess, and the estimated steps that progress counts.
 //!
 //! One simulation costs `a + b * steps` seconds of the pool's time: `a` for what every run does
 //! once (the chains, the static state, the highest frequency, the metrics) and `b` per RK4 step.
@@ -9,15 +9,17 @@
 //! grid, batches of a short slice of a real point's schedule (a few hundred steps) and of its
 //! first step alone run on the same rayon pool as `sweep run` would use, and the difference
 //! gives `b`. The sweep's own costs are measured too: resolving every point (what
-//! [`validate`](super::validate) has just done, timed; `run` does it twice, once for the
-//! progress weights and once per chunk), and writing and reading back its rows.
+//! [`validate`] has just done, timed; `run` does it twice, once for the progress weights and
+//! once per chunk), and writing and reading back its rows (timed by whoever writes them: the
+//! caller hands [`estimate`] that measurement, so that this module needs a run of an item,
+//! never its row).
 //!
 //! The estimate is for the CPU path; the GPU path is not calibrated (its first kernel compile
 //! alone takes longer than the whole calibration on lavapipe).
 
-use super::plan::Plan;
-use super::run::{self, ItemResult};
-use super::Validation;
+use super::engine::{run_item, Weight};
+use super::plan::{Plan, PointSetup};
+use super::record::ItemResult;
 use crate::simulate::{Actuation, Integrator, Scenario};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -58,32 +60,6 @@ impl Structure {
                 Integrator::Dopri5 { .. } => "dopri5",
             },
         })
-    }
-
-    /// `FF (2 modes of 4 el. | 2 modes of 4 el., foreshortening, open loop, rk4)`.
-    pub fn describe(&self) -> String {
-        let links: Vec<String> = self
-            .links
-            .iter()
-            .filter_map(|l| {
-                l.map(|(e, m)| match m {
-                    Some(m) => format!("{m} mode{} of {e} el.", if m == 1 { "" } else { "s" }),
-                    None => format!("full FE {e} el."),
-                })
-            })
-            .collect();
-        let mut parts = vec![];
-        if links.is_empty() {
-            parts.push("rigid".to_string());
-        } else {
-            parts.push(links.join(" | "));
-            if self.foreshortening {
-                parts.push("foreshortening".into());
-            }
-        }
-        parts.push(self.actuation.into());
-        parts.push(self.integrator.into());
-        format!("{} ({})", self.model, parts.join(", "))
     }
 }
 
@@ -163,21 +139,34 @@ const MAX_STRUCTURE_S: f64 = 0.5;
 /// Calibration stops early once it has taken this share of what it estimates (and 0.1 s).
 const CHEAP_SHARE: f64 = 0.05;
 
+/// Rows of a calibration: a finished item and its point, what the writer times.
+pub type SampleRows = [(PointSetup, ItemResult)];
+
 /// Calibrate each structure of `v` on the current rayon pool and estimate the run's wall time.
 /// `budget_s` bounds the calibration: every structure gets at least one pair of batches, more
-/// while its share of the budget lasts.
-pub fn estimate(plan: &Plan, v: &Validation, budget_s: f64) -> Estimate {
+/// while its share of the budget lasts. `row_s` times writing and reading back rows like the
+/// calibration's (wall seconds per row, one thread), as the run's tables will.
+pub fn estimate(
+    plan: &Plan,
+    v: &Validation,
+    budget_s: f64,
+    row_s: &dyn Fn(&Plan, &SampleRows) -> f64,
+) -> Estimate {
     let start = Instant::now();
     let threads = rayon::current_num_threads();
     let share = (budget_s / v.structures.len().max(1) as f64).min(MAX_STRUCTURE_S);
-    let mut rows: Vec<(crate::sweep::plan::PointSetup, ItemResult)> = vec![];
+    let mut rows: Vec<(PointSetup, ItemResult)> = vec![];
     let mut structures = vec![];
     for t in &v.structures {
         let (cost, sample) = calibrate(plan, t, threads, share);
         rows.extend(sample);
         structures.push(cost);
     }
-    let row_s = row_cost(plan, &rows);
+    let row_s = if rows.is_empty() {
+        0.0
+    } else {
+        row_s(plan, &rows)
+    };
     let rows_total = (v.simulations + v.points) as f64;
     let output_s = row_s * rows_total;
     let setup_s = 2.0 * v.resolve_s;
@@ -203,10 +192,7 @@ fn calibrate(
     t: &Tally,
     threads: usize,
     budget_s: f64,
-) -> (
-    StructureCost,
-    Vec<(crate::sweep::plan::PointSetup, ItemResult)>,
-) {
+) -> (StructureCost, Vec<(PointSetup, ItemResult)>) {
     let model = plan
         .models
         .iter()
@@ -242,7 +228,7 @@ fn calibrate(
             .map(|k| {
                 let (one, slice) = &slices[k % slices.len()].0;
                 let setup = if long { slice } else { one };
-                run::run_item(plan, setup, t.points[0], model)
+                run_item(plan, setup, t.points[0], model)
             })
             .collect();
         let steps = if rk4 {
@@ -315,45 +301,110 @@ fn calibrate(
     )
 }
 
-/// Wall seconds to write one row of results.csv as `sweep run` does and read it back as its
-/// pictures do, on one thread: the calibration's rows, formatted into memory and parsed again.
-fn row_cost(plan: &Plan, rows: &[(crate::sweep::plan::PointSetup, ItemResult)]) -> f64 {
-    if rows.is_empty() {
-        return 0.0;
+/// What each item of `points` (point-major, every model) counts for in the progress of a run:
+/// its estimated RK4 steps ([`Plan::estimate_steps`], what `sweep validate` sums) and its model
+/// structure, numbered in first-seen order. Items of chunks (of `chunk_points` points) that
+/// `done` says are durable count nothing. Returns the weights and the number of structures.
+pub fn progress_weights(
+    plan: &Plan,
+    points: &[usize],
+    chunk_points: usize,
+    done: &dyn Fn(usize) -> bool,
+) -> (Vec<Weight>, usize) {
+    let n_models = plan.models.len();
+    let size = chunk_points.max(1);
+    let chunk_done: Vec<bool> = (0..points.len().div_ceil(size)).map(done).collect();
+    // A block of points at a time: a structure per item lives only as long as its block.
+    let mut seen: std::collections::HashMap<Structure, u32> = Default::default();
+    let mut weights: Vec<Weight> = Vec::with_capacity(points.len() * n_models);
+    for (b, block) in points.chunks(1 << 16).enumerate() {
+        let estimated: Vec<(u64, Option<Structure>)> = block
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(i, p)| {
+                let todo = !chunk_done[((b << 16) + i) / size];
+                let scenario = todo.then(|| plan.setup(*p).scenario.ok()).flatten();
+                (0..n_models)
+                    .map(|m| match &scenario {
+                        Some(s) => (
+                            plan.estimate_steps(s, &plan.models[m]).unwrap_or(0),
+                            Structure::of(s, &plan.models[m]),
+                        ),
+                        None => (0, None),
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        weights.extend(estimated.into_iter().map(|(steps, s)| {
+            let next = seen.len() as u32;
+            Weight {
+                steps,
+                structure: s.map_or(0, |s| *seen.entry(s).or_insert(next)),
+            }
+        }));
     }
-    let repeat = 2000 / rows.len() + 1;
-    let t0 = Instant::now();
-    let mut w = run::csv_writer(Vec::new());
-    for _ in 0..repeat {
-        for (setup, r) in rows {
-            let _ = w.write_record(run::results_row(plan, setup, r));
-        }
-    }
-    let bytes = w.into_inner().unwrap_or_default();
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .from_reader(bytes.as_slice());
-    let mut sum = 0.0;
-    for rec in reader.records().map_while(Result::ok) {
-        sum += rec
-            .iter()
-            .filter_map(|f| f.parse::<f64>().ok())
-            .filter(|x| x.is_finite())
-            .sum::<f64>();
-    }
-    std::hint::black_box(sum);
-    t0.elapsed().as_secs_f64() / (repeat * rows.len()) as f64
+    (weights, seen.len().max(1))
 }
 
-/// Seconds as `0.42 s`, `42 s`, `3 min 20 s`, `2 h 05 min`.
-pub fn duration(s: f64) -> String {
-    if s < 10.0 {
-        return format!("{} s", run::sig3(s.max(0.0)));
+/// What `sweep validate` reports: the size and the estimated cost of a sweep.
+#[derive(Debug, Clone, Default)]
+pub struct Validation {
+    pub points: usize,
+    pub simulations: usize,
+    pub invalid_points: usize,
+    /// RK4 steps of all valid simulations
+    pub steps: u64,
+    /// the first few invalid points and why
+    pub examples: Vec<(usize, String)>,
+    /// the valid simulations by model structure, in the order first met
+    pub structures: Vec<Tally>,
+    /// wall seconds this resolution of every point took (on the current rayon pool)
+    pub resolve_s: f64,
+}
+
+/// Expand the grid and resolve every point without simulating, a block of points at a time
+/// (memory stays flat however large the grid).
+pub fn validate(plan: &Plan) -> Validation {
+    let start = Instant::now();
+    let mut v = Validation {
+        points: plan.n_points(),
+        simulations: plan.n_items(),
+        ..Default::default()
+    };
+    let block = 1 << 16;
+    let mut first = 0;
+    type PerPoint = (Option<String>, Vec<(Structure, u64)>);
+    while first < plan.n_points() {
+        let end = (first + block).min(plan.n_points());
+        let per_point: Vec<PerPoint> = (first..end)
+            .into_par_iter()
+            .map(|p| match plan.setup(p).scenario {
+                Err(reason) => (Some(reason), vec![]),
+                Ok(s) => {
+                    let items = plan
+                        .models
+                        .iter()
+                        .filter_map(|m| {
+                            let steps = plan.estimate_steps(&s, m).ok()?;
+                            Some((Structure::of(&s, m)?, steps))
+                        })
+                        .collect();
+                    (None, items)
+                }
+            })
+            .collect();
+        for (k, (reason, items)) in per_point.into_iter().enumerate() {
+            v.steps += items.iter().map(|(_, steps)| steps).sum::<u64>();
+            tally(&mut v.structures, first + k, items);
+            if let Some(r) = reason {
+                v.invalid_points += 1;
+                if v.examples.len() < 5 {
+                    v.examples.push((first + k, r));
+                }
+            }
+        }
+        first = end;
     }
-    let s = s.round() as u64;
-    match s {
-        0..60 => format!("{s} s"),
-        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
-        _ => format!("{} h {:02} min", s / 3600, (s % 3600) / 60),
-    }
+    v.resolve_s = start.elapsed().as_secs_f64();
+    v
 }

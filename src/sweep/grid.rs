@@ -440,18 +440,6 @@ pub fn value_as_f64(v: &Value) -> Option<f64> {
     }
 }
 
-/// A value as a CSV cell: numbers in Rust's shortest round-trip form (`3.4558`, `200000000000`),
-/// strings bare, anything else as TOML writes it.
-pub fn value_label(v: &Value) -> String {
-    match v {
-        Value::String(s) => s.clone(),
-        Value::Float(f) => format!("{f}"),
-        Value::Integer(i) => i.to_string(),
-        Value::Boolean(b) => b.to_string(),
-        other => other.to_string(),
-    }
-}
-
 // ---------------------------------------------------------------------------------------------
 // Errors
 // ---------------------------------------------------------------------------------------------

@@ -1,9 +1,7 @@
 //! A sweep before it runs: the scenario document, its grid, the (point, model) items, what each
 //! point resolves to and what it will cost. It knows nothing of threads, files or pictures.
 
-use super::grid::{
-    apply_point, closest, grid_line, value_as_f64, value_label, Combine, Grid, GridError,
-};
+use super::grid::{apply_point, closest, grid_line, value_as_f64, Combine, Grid, GridError};
 use crate::config::{self, parse_model, Config, ConfigError};
 use crate::simulate::{Scenario, SimError};
 use std::collections::HashMap;
@@ -106,8 +104,8 @@ struct OutputTable {
 /// A point of the grid, resolved.
 #[derive(Debug, Clone)]
 pub struct PointSetup {
-    /// the values of the axes, as labels for CSV
-    pub labels: Vec<String>,
+    /// the values of the axes, in axis order
+    pub values: Vec<Value>,
     /// the scenario, or why the point cannot exist
     pub scenario: Result<Scenario, String>,
     /// derived trajectory quantities, in [`Plan::derived_names`] order (NaN when invalid)
@@ -248,7 +246,7 @@ impl Plan {
     /// Resolve one point: apply its overrides, validate, build the scenario. An impossible
     /// point is not an error of the sweep; it is a point with a reason.
     pub fn setup(&self, point: usize) -> PointSetup {
-        let labels = self.grid.point(point).iter().map(value_label).collect();
+        let values = self.grid.point(point);
         let nan = vec![f64::NAN; self.derived_names.len()];
         let scenario = self
             .point_config(point)
@@ -258,15 +256,10 @@ impl Plan {
             Err(_) => nan,
         };
         PointSetup {
-            labels,
+            values,
             scenario,
             derived,
         }
-    }
-
-    /// The axis values of a point as CSV labels.
-    pub fn setup_labels(&self, point: usize) -> Vec<String> {
-        self.grid.point(point).iter().map(value_label).collect()
     }
 
     /// The full config of one point.
@@ -461,16 +454,16 @@ impl Plan {
                         let pos = axis.values.iter().position(|v| {
                             match (value_as_f64(v), value_as_f64(value)) {
                                 (Some(a), Some(b)) => (a - b).abs() <= 1e-12 * a.abs().max(b.abs()),
-                                _ => value_label(v) == value_label(value),
+                                _ => as_written(v) == as_written(value),
                             }
                         });
                         let Some(pos) = pos else {
-                            let vals: Vec<String> = axis.values.iter().map(value_label).collect();
+                            let vals: Vec<String> = axis.values.iter().map(as_written).collect();
                             return Err(fail(
                                 format!("heatmap.{i}.at.{key}"),
                                 format!(
                                     "{} is not a value of the axis ({})",
-                                    value_label(value),
+                                    as_written(value),
                                     vals.join(", ")
                                 ),
                             ));
@@ -503,6 +496,14 @@ impl Plan {
             });
         }
         Ok(maps)
+    }
+}
+
+/// A value as a message quotes it: a string bare, anything else as TOML writes it.
+fn as_written(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
     }
 }
 
@@ -694,19 +695,4 @@ pub fn metric_columns(n: usize) -> Vec<String> {
     c.push("steps".into());
     c.push("dt".into());
     c
-}
-
-/// The unit of a metric column (for colour bars and the README's table).
-pub fn metric_unit(column: &str) -> &'static str {
-    let base = column.trim_end_matches(|c: char| c.is_ascii_digit() || c == '_');
-    match base {
-        "err_max" => "rad",
-        "err_pct" | "paper_err" => "%",
-        "tip_err_max" | "tip_err_tf" | "defl_max" | "residual_amp" | "residual_rigid_amp" => "m",
-        "settle_time" | "dt" => "s",
-        "tau_peak" | "tau_rms" => "N m",
-        "work_net" | "work_pos" => "J",
-        "stress_max" => "Pa",
-        _ => "",
-    }
 }
