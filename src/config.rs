@@ -15,7 +15,18 @@
 //! TOML value and does not start with `[`, `{`, `"` or `'` is taken as a bare string, so
 //! `simulation.integrator=rk4` works. A missing key of a table is inserted (missing intermediate
 //! tables are created), so a misspelt key is reported by deserialization like one in the file.
-//! An index past the end of an array, or a path through a scalar, is an error.
+//! An index past the end of an array, or a path through a scalar, is an error. A key written
+//! quoted with dots in it (`"trajectory.t_f" = {..}` under `[grid]`) is one key: where a table
+//! has no key equal to the next segment, the longest run of the next segments that, joined with
+//! `.`, is a key of that table is followed instead (`grid.trajectory.t_f.from=0.5`).
+//!
+//! # Two ways to say one thing
+//!
+//! A link gives `I` and `area` (and optionally `outer_fibre`), or a `section` by its dimensions
+//! ([`SectionConfig`]), from which the three follow; the payload is `payload_ratio` or
+//! `payload_mass`. Giving both ways is a [`ConfigError::Conflict`], which names both keys, each
+//! with its line or `--set`. Consumers read a link's values through [`LinkConfig::resolved_i`],
+//! [`LinkConfig::resolved_area`] and [`LinkConfig::resolved_outer_fibre`].
 //!
 //! # Integers where numbers are expected
 //!
@@ -40,6 +51,10 @@ use serde::de::{self, Deserializer, SeqAccess, Unexpected, Visitor};
 use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, DeValue};
 use toml::{Spanned, Table, Value};
+
+mod section;
+use section::validate_section;
+pub use section::{SectionConfig, SectionShape};
 
 /// Most keys in a `--set` or grid path.
 pub const MAX_SET_DEPTH: usize = 16;
@@ -85,8 +100,12 @@ pub struct ArmConfig {
     #[serde(default = "default_g")]
     pub g: f64,
     /// Payload point mass at the last tip, as a ratio to the mass of the last link; >= 0.
-    #[serde(default)]
-    pub payload_ratio: f64,
+    /// At most one of `payload_ratio` and `payload_mass`; neither: no payload.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_ratio: Option<f64>,
+    /// kg, >= 0: the payload point mass itself (instead of `payload_ratio`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_mass: Option<f64>,
     /// kg m^2, rotary inertia of the payload; >= 0.
     #[serde(default)]
     pub payload_inertia: f64,
@@ -108,13 +127,15 @@ pub struct LinkConfig {
     /// Young's modulus, N/m^2, > 0.
     #[serde(rename = "E")]
     pub e_modulus: f64,
-    /// Area moment of inertia for bending in the plane of motion, m^4, > 0.
-    #[serde(rename = "I")]
-    pub i_area: f64,
+    /// Area moment of inertia for bending in the plane of motion, m^4, > 0. Given with `area`,
+    /// or left out where `section` gives both ([`LinkConfig::resolved_i`]).
+    #[serde(rename = "I", default, skip_serializing_if = "Option::is_none")]
+    pub i_area: Option<f64>,
     /// Density, kg/m^3, > 0.
     pub rho: f64,
-    /// Cross-section area, m^2, > 0.
-    pub area: f64,
+    /// Cross-section area, m^2, > 0; or left out where `section` gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub area: Option<f64>,
     /// Beam elements when flexible, 1 to [`MAX_ELEMENTS`].
     #[serde(default = "default_elements")]
     pub elements: usize,
@@ -134,6 +155,36 @@ pub struct LinkConfig {
     /// exact one (docs/physics.md, "Link kinematics: floating or exact").
     #[serde(default)]
     pub kinematics: Kinematics,
+    /// The cross-section by its dimensions, instead of `I`, `area` and `outer_fibre`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub section: Option<SectionConfig>,
+}
+
+impl LinkConfig {
+    /// m^4: the section's `I`, else `I` as given (NaN where neither is; validation refuses that).
+    pub fn resolved_i(&self) -> f64 {
+        match &self.section {
+            Some(section) => section.second_moment(),
+            None => self.i_area.unwrap_or(f64::NAN),
+        }
+    }
+
+    /// m^2: the section's area, else `area` as given (NaN where neither is).
+    pub fn resolved_area(&self) -> f64 {
+        match &self.section {
+            Some(section) => section.area(),
+            None => self.area.unwrap_or(f64::NAN),
+        }
+    }
+
+    /// m: the section's outer-fibre distance, else `outer_fibre` as given (`None`: the physics'
+    /// default).
+    pub fn resolved_outer_fibre(&self) -> Option<f64> {
+        match &self.section {
+            Some(section) => Some(section.outer_fibre()),
+            None => self.outer_fibre,
+        }
+    }
 }
 
 /// Kinematics of a flexible link.
@@ -639,9 +690,39 @@ pub enum ConfigError {
         message: String,
         location: Location,
     },
+    /// Two keys that say the same thing in two ways (a `section` and `I`, `payload_ratio` and
+    /// `payload_mass`): both are named, each where it was written.
+    #[error(
+        "{location}{path} and {other}{} are both given: {message}",
+        other_at(location, other_location)
+    )]
+    Conflict {
+        path: KeyPath,
+        other: KeyPath,
+        message: String,
+        location: Location,
+        /// boxed: the error stays small enough to pass by value
+        other_location: Box<Location>,
+    },
     /// A model string that [`parse_model`] refuses.
     #[error("{message}")]
     Model { model: String, message: String },
+}
+
+/// Where the second key of a [`ConfigError::Conflict`] was written, as a short aside:
+/// ` (line 12)` in the same file, ` (--set `path=value`)`.
+fn other_at(primary: &Location, other: &Location) -> String {
+    match (primary, other) {
+        (
+            Location::Line { origin: a, .. } | Location::File { origin: a },
+            Location::Line { origin, line },
+        ) if a == origin => {
+            format!(" (line {line})")
+        }
+        (_, Location::Line { origin, line }) => format!(" ({origin}, line {line})"),
+        (_, Location::Set { arg }) => format!(" (--set `{arg}`)"),
+        _ => String::new(),
+    }
 }
 
 fn in_table(table: &KeyPath) -> String {
@@ -690,6 +771,7 @@ impl ConfigError {
             | ConfigError::Schema { .. }
             | ConfigError::Invalid { .. }
             | ConfigError::Inconsistent { .. }
+            | ConfigError::Conflict { .. }
             | ConfigError::Model { .. } => true,
         }
     }
@@ -700,7 +782,8 @@ impl ConfigError {
             ConfigError::UnknownKey { key, table, .. } => Some(table.key(key)),
             ConfigError::Schema { path, .. }
             | ConfigError::Invalid { path, .. }
-            | ConfigError::Inconsistent { path, .. } => Some(path.clone()),
+            | ConfigError::Inconsistent { path, .. }
+            | ConfigError::Conflict { path, .. } => Some(path.clone()),
             _ => None,
         }
     }
@@ -710,7 +793,8 @@ impl ConfigError {
             ConfigError::UnknownKey { location, .. }
             | ConfigError::Schema { location, .. }
             | ConfigError::Invalid { location, .. }
-            | ConfigError::Inconsistent { location, .. } => Some(location),
+            | ConfigError::Inconsistent { location, .. }
+            | ConfigError::Conflict { location, .. } => Some(location),
             _ => None,
         }
     }
@@ -730,6 +814,16 @@ fn inconsistent(path: KeyPath, message: impl Into<String>) -> ConfigError {
         path,
         message: message.into(),
         location: Location::Unknown,
+    }
+}
+
+fn conflict(path: KeyPath, other: KeyPath, message: impl Into<String>) -> ConfigError {
+    ConfigError::Conflict {
+        path,
+        other,
+        message: message.into(),
+        location: Location::Unknown,
+        other_location: Box::new(Location::Unknown),
     }
 }
 
@@ -780,6 +874,14 @@ impl Config {
             if let (Some(path), Some(location)) = (err.path(), err.location_mut()) {
                 *location = source.locate(&path);
             }
+            if let ConfigError::Conflict {
+                other,
+                other_location,
+                ..
+            } = &mut err
+            {
+                **other_location = source.locate(other);
+            }
             err
         })
     }
@@ -792,6 +894,64 @@ impl Config {
     /// The table trajectory's CSV, resolved against [`Config::base_dir`].
     pub fn trajectory_file(&self) -> Option<PathBuf> {
         self.trajectory.file.as_ref().map(|f| self.base_dir.join(f))
+    }
+
+    /// What is allowed but is likely not what was meant, one message each (for `warning:` lines):
+    /// a table trajectory whose reference starts moving while the arm starts at rest. A table
+    /// that cannot be read gives no warning here (its error comes where the trajectory is built).
+    pub fn warnings(&self) -> Vec<String> {
+        use crate::trajectory::{sig, Trajectory};
+        let mut out = Vec::new();
+        let Some(file) = self
+            .trajectory_file()
+            .filter(|_| self.trajectory.profile == Profile::Table)
+        else {
+            return out;
+        };
+        let Some(start) = Trajectory::from_table_csv(&file)
+            .ok()
+            .and_then(|t| t.table_start())
+        else {
+            return out;
+        };
+        // Far from rest: more than a thousandth of the joint's mean speed over the table.
+        let moving: Vec<usize> = (0..start.qd.len())
+            .filter(|&j| start.qd[j].abs() > 1e-3 * start.mean_speed[j])
+            .collect();
+        if moving.is_empty() {
+            return out;
+        }
+        let n = start.qd.len();
+        let speeds = moving
+            .iter()
+            .map(|&j| format!("{} rad/s at joint {}", sig(start.qd[j]), j + 1))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let cure = if start.qd_given {
+            "for a move from rest, give qd_j = 0 in its first row".to_string()
+        } else if n == 1 {
+            "for a move from rest, add a column qd_1 (rad/s) with 0 in the first row (the table is \
+             then a cubic Hermite through q and qd)"
+                .to_string()
+        } else {
+            format!(
+                "for a move from rest, add columns qd_1..qd_{n} (rad/s) with 0 in the first row \
+                 (the table is then a cubic Hermite through q and qd)"
+            )
+        };
+        let written = self.trajectory.file.as_deref().unwrap_or(&file);
+        out.push(format!(
+            "trajectory.file `{}`{} starts at t = {} s with {speeds} while the arm starts at rest, \
+             so every model starts behind the reference; {cure}",
+            written.display(),
+            if start.qd_given {
+                ""
+            } else {
+                " gives positions only: its spline"
+            },
+            sig(start.t_0),
+        ));
+        out
     }
 
     /// Check ranges, counts and required companions. Errors carry the key path but no location
@@ -811,11 +971,24 @@ impl Config {
             arm.g,
             "gravity, m/s^2; 0 for a horizontal arm",
         )?;
-        non_negative(
-            kp(&["arm", "payload_ratio"]),
-            arm.payload_ratio,
-            "payload mass / mass of the last link",
-        )?;
+        if arm.payload_ratio.is_some() && arm.payload_mass.is_some() {
+            return Err(conflict(
+                kp(&["arm", "payload_mass"]),
+                kp(&["arm", "payload_ratio"]),
+                "give the payload as `payload_mass` (kg) or as `payload_ratio` (a multiple of \
+                 the last link's mass), not both",
+            ));
+        }
+        if let Some(ratio) = arm.payload_ratio {
+            non_negative(
+                kp(&["arm", "payload_ratio"]),
+                ratio,
+                "payload mass / mass of the last link",
+            )?;
+        }
+        if let Some(mass) = arm.payload_mass {
+            non_negative(kp(&["arm", "payload_mass"]), mass, "payload mass, kg")?;
+        }
         non_negative(
             kp(&["arm", "payload_inertia"]),
             arm.payload_inertia,
@@ -848,9 +1021,47 @@ impl Config {
             let at = links.index(i);
             positive(at.key("length"), link.length, "link length, m")?;
             positive(at.key("E"), link.e_modulus, "Young's modulus, N/m^2")?;
-            positive(at.key("I"), link.i_area, "area moment of inertia, m^4")?;
+            match &link.section {
+                Some(section) => {
+                    for (key, given) in [
+                        ("I", link.i_area.is_some()),
+                        ("area", link.area.is_some()),
+                        ("outer_fibre", link.outer_fibre.is_some()),
+                    ] {
+                        if given {
+                            return Err(conflict(
+                                at.key("section"),
+                                at.key(key),
+                                format!(
+                                    "a section gives `I`, `area` and `outer_fibre`; \
+                                     remove `{key}` or the section"
+                                ),
+                            ));
+                        }
+                    }
+                    validate_section(&at.key("section"), section)?;
+                }
+                None => {
+                    let sizes = [
+                        ("I", link.i_area, "area moment of inertia, m^4"),
+                        ("area", link.area, "cross-section area, m^2"),
+                    ];
+                    for (key, value, what) in sizes {
+                        let Some(value) = value else {
+                            return Err(inconsistent(
+                                at.clone(),
+                                format!(
+                                    "`{key}` is missing: give `I` (m^4) and `area` (m^2), or \
+                                     `section = {{ shape = \"rectangle\", width = .., thickness = .. }}` \
+                                     (m)"
+                                ),
+                            ));
+                        };
+                        positive(at.key(key), value, what)?;
+                    }
+                }
+            }
             positive(at.key("rho"), link.rho, "density, kg/m^3")?;
-            positive(at.key("area"), link.area, "cross-section area, m^2")?;
             if !(1..=MAX_ELEMENTS).contains(&link.elements) {
                 return Err(invalid(
                     at.key("elements"),
@@ -1235,17 +1446,33 @@ fn set_in(
 ) -> Result<(), ConfigError> {
     let mut node = root;
     let mut value = Some(value);
-    for (i, seg) in segs.iter().enumerate() {
+    let mut i = 0;
+    while i < segs.len() {
+        let seg = &segs[i];
         let last = i + 1 == segs.len();
         let here = || segs[..i].join(".");
         node = match node {
             Value::Table(table) => {
-                if last {
-                    table.insert(seg.to_string(), value.take().expect("set once"));
+                // A quoted key with dots in it (`"trajectory.t_f" = {..}` under [grid]) is one
+                // key: where no key is the next segment but the next few joined are one, the
+                // path goes into that key (`grid.trajectory.t_f.from`).
+                let joined = || {
+                    (2..=segs.len() - i)
+                        .rev()
+                        .map(|k| (segs[i..i + k].join("."), k))
+                        .find(|(key, _)| table.contains_key(key))
+                };
+                let (key, taken) = match table.contains_key(*seg) {
+                    true => (seg.to_string(), 1),
+                    false => joined().unwrap_or_else(|| (seg.to_string(), 1)),
+                };
+                i += taken;
+                if i == segs.len() {
+                    table.insert(key, value.take().expect("set once"));
                     return Ok(());
                 }
                 table
-                    .entry(seg.to_string())
+                    .entry(key)
                     .or_insert_with(|| Value::Table(Table::new()))
             }
             Value::Array(items) => {
@@ -1267,6 +1494,7 @@ fn set_in(
                     *item = value.take().expect("set once");
                     return Ok(());
                 }
+                i += 1;
                 item
             }
             other => {

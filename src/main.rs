@@ -10,6 +10,7 @@ use flexsweep::simulate::{domain_of, parse_model, Scenario};
 use flexsweep::sweep::plan::Plan;
 use flexsweep::sweep::run::{sig3, Engine, RunOptions};
 use flexsweep::sweep::{run_study, StudyOptions};
+use flexsweep::trajectory::sig;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -219,6 +220,13 @@ fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> {
     Config::load(file, &parse_sets(sets)?).map_err(Failure::input)
 }
 
+/// A `warning:` line for each thing the config allows but likely does not mean.
+fn warn_about(cfg: &Config) {
+    for warning in cfg.warnings() {
+        eprintln!("warning: {warning}");
+    }
+}
+
 /// Mesa's Vulkan drivers ask libwayland for a display while wgpu probes the adapters, and
 /// libwayland prints `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` when
 /// the variable is unset or not an absolute path (ssh sessions, Slurm jobs, containers). That
@@ -407,6 +415,7 @@ fn run_simulate(
     backend: Backend,
 ) -> Result<(), Failure> {
     let cfg = load(file, sets)?;
+    warn_about(&cfg);
     if cfg.grid.is_some() {
         eprintln!("note: the [grid] table is ignored by `simulate` (use `sweep run`)");
     }
@@ -639,6 +648,7 @@ fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
 fn run_sweep(a: RunArgs) -> Result<(), Failure> {
     let file = &a.file;
     let plan = Plan::load(file, &parse_sets(&a.sets)?).map_err(Failure::input)?;
+    warn_about(&plan.base);
     if plan.n_points() > a.max_points && !a.yes {
         return Err(Failure::input(format!(
             "{}: the grid has {} points, more than --max-points {}; pass --yes to run it \
@@ -942,6 +952,7 @@ fn run_validate(
     backend: Backend,
 ) -> Result<(), Failure> {
     let plan = Plan::load(file, &parse_sets(sets)?).map_err(Failure::input)?;
+    warn_about(&plan.base);
     if plan.n_points() > max_points && !yes {
         println!(
             "{} points x {} models = {} simulations; more than --max-points {max_points}: \
@@ -1052,8 +1063,10 @@ fn run_modes(file: &std::path::Path, sets: &[String]) -> Result<(), Failure> {
             .map(|w| format!("{w:.3} rad/s ({:.3} Hz)", hz(*w)))
             .collect();
         println!(
-            "  link {} (tip mass {m} kg, tip inertia {j} kg m^2): {}",
+            "  link {} (tip mass {} kg, tip inertia {} kg m^2): {}",
             i + 1,
+            sig(m),
+            sig(j),
             shown.join(", ")
         );
     }

@@ -162,10 +162,12 @@ pub enum TrajectoryError {
 }
 
 /// A number shown with 5 significant digits and trailing zeros dropped, so that error messages
-/// carry enough digits to see why a bound failed without 17-digit noise.
-struct Sig(f64);
+/// carry enough digits to see why a bound failed without 17-digit noise (and a mass computed as
+/// a ratio shows as `0.5`, not `0.4999968000000001`).
+pub struct Sig(pub f64);
 
-fn sig(value: f64) -> Sig {
+/// `value` as [`Sig`] shows it.
+pub fn sig(value: f64) -> Sig {
     Sig(value)
 }
 
@@ -278,6 +280,22 @@ struct PiecewisePolynomial {
     /// `coeffs[k * n_joints + j]`: joint `j` on interval `[knots[k], knots[k + 1]]`, so that one
     /// interval search serves all joints and their coefficients are adjacent in memory.
     coeffs: Vec<[f64; 6]>,
+    /// Whether the samples gave `qd` (else the velocities are the spline's).
+    qd_given: bool,
+}
+
+/// How a table starts: see [`Trajectory::table_start`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableStart {
+    /// s, the first sample's time.
+    pub t_0: f64,
+    /// rad/s, each joint's reference velocity just after `t_0`.
+    pub qd: Vec<f64>,
+    /// Whether the table gave `qd` columns (else `qd` is the natural spline's).
+    pub qd_given: bool,
+    /// rad/s, each joint's largest distance from its first sample over the table's duration: a
+    /// scale against which `qd` is large or small.
+    pub mean_speed: Vec<f64>,
 }
 
 /// Which of the three trapezoid quantities were given, with their values for one joint.
@@ -691,6 +709,37 @@ impl Trajectory {
 
     /// Sorted, de-duplicated times in `[0, t_f]` where the reference acceleration is discontinuous
     /// (or the profile otherwise non-smooth): for a trapezoid `0, t_acc, t_f - t_acc, t_f` of every
+    /// For a table, its first time and the velocity the reference starts with there (`None` for
+    /// the trapezoid and the quintic, which start at rest). The reference holds still before
+    /// `t_0`, so a velocity that is not zero is a jump that an arm starting at rest lags behind;
+    /// a spline through positions alone generally starts with one.
+    pub fn table_start(&self) -> Option<TableStart> {
+        let Profile::Table(table) = &self.profile else {
+            return None;
+        };
+        let n = self.n_joints();
+        let t_0 = table.knots[0];
+        let duration = table.knots[table.knots.len() - 1] - t_0;
+        let qd = table.coeffs[..n].iter().map(|c| c[1]).collect();
+        let mean_speed = (0..n)
+            .map(|j| {
+                let q0 = self.q_start[j];
+                let far = table
+                    .coeffs
+                    .chunks(n)
+                    .map(|interval| (interval[j][0] - q0).abs())
+                    .fold((self.q_end[j] - q0).abs(), f64::max);
+                far / duration
+            })
+            .collect();
+        Some(TableStart {
+            t_0,
+            qd,
+            qd_given: table.qd_given,
+            mean_speed,
+        })
+    }
+
     /// moving joint (and `0`, `t_f` always); for quintic `0` and `t_f`; for a table every sample time.
     /// Duplicates are removed only when exactly equal: merging near-equal times would put a
     /// boundary on the wrong side of a real jump.
@@ -1221,6 +1270,7 @@ fn build_table(
             coeffs[k * n_joints + j] = c;
         }
     }
+    let qd_given = qd.is_some();
     let q_start = q.iter().map(|samples| samples[0]).collect();
     let q_end = q.iter().map(|samples| samples[n_intervals]).collect();
     Ok(Trajectory {
@@ -1231,6 +1281,7 @@ fn build_table(
             knots: t,
             n_joints,
             coeffs,
+            qd_given,
         }),
     })
 }

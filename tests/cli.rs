@@ -539,3 +539,56 @@ fn simulate_puts_exact_links_beside_floating_ones() {
         assert!((change - 100.0 * (e - f) / f).abs() < 0.051, "{r:?}");
     }
 }
+
+#[test]
+fn modes_prints_masses_rounded_and_simulate_warns_of_a_table_that_starts_moving() {
+    // A payload of 0.5 kg as a ratio of link 2's 0.468 kg: the product carries rounding noise
+    // (0.49999999999999994), which the line must not.
+    let out = sweep(&[
+        "modes",
+        "sweeps/paper.toml",
+        "--set",
+        "arm.payload_ratio=1.0683760683760684",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("link 2 (tip mass 0.5 kg, tip inertia 0 kg m^2)"),
+        "{stdout}"
+    );
+    // A table of positions on a straight line starts at 1 rad/s: `simulate` says how to give qd.
+    let dir = scratch("cli_table_warning");
+    let rows: String = (0..=6)
+        .map(|k| format!("{t},{t},{t}\n", t = 0.1 * k as f64))
+        .collect();
+    std::fs::write(dir.join("ref.csv"), format!("t,q_1,q_2\n{rows}")).unwrap();
+    let paper = std::fs::read_to_string("sweeps/paper.toml").unwrap();
+    let study = paper
+        .replace(
+            "profile = \"trapezoidal\"  #",
+            "profile = \"table\"\nfile = \"ref.csv\"  #",
+        )
+        .replace("t_f = 0.6\n", "")
+        .replace("vm = 4.7124 ", "# vm ");
+    std::fs::write(dir.join("table.toml"), study).unwrap();
+    let study = dir.join("table.toml");
+    let out = sweep(&[
+        "simulate",
+        study.to_str().unwrap(),
+        "--model",
+        "RR",
+        "--set",
+        "arm.links.0.modes=2",
+    ]);
+    let (_, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    let warning = stderr
+        .lines()
+        .find(|l| l.starts_with("warning: trajectory.file `ref.csv`"))
+        .unwrap_or_else(|| panic!("no warning in\n{stderr}"));
+    assert!(
+        warning.contains("1 rad/s at joint 1, 1 rad/s at joint 2")
+            && warning.contains("add columns qd_1..qd_2"),
+        "{warning}"
+    );
+}

@@ -106,13 +106,17 @@ fn case_study_parses_with_its_values() {
     let c = load_case(&[]);
     assert_eq!(c.n_links(), 2);
     assert_eq!(c.arm.g, 9.81);
-    assert_eq!(c.arm.payload_ratio, 0.0);
+    assert_eq!(c.arm.payload_ratio, Some(0.0));
+    assert_eq!(c.arm.payload_mass, None);
     for link in &c.arm.links {
         assert_eq!(link.length, 0.5);
         assert_eq!(link.e_modulus, 2.0e11);
-        assert_eq!(link.i_area, 9.0e-11);
+        assert_eq!(link.i_area, Some(9.0e-11));
+        assert_eq!(link.resolved_i(), 9.0e-11);
         assert_eq!(link.rho, 7800.0);
-        assert_eq!(link.area, 1.2e-4);
+        assert_eq!(link.area, Some(1.2e-4));
+        assert_eq!(link.resolved_area(), 1.2e-4);
+        assert_eq!(link.section, None);
         assert_eq!(link.elements, 4);
         assert_eq!(link.zeta, 0.0);
     }
@@ -328,7 +332,7 @@ fn apply_set_on_a_table_and_from_table() {
     apply_set(&mut doc, "arm.payload_ratio", "0.5").unwrap();
     let c = from_table(doc.clone(), Path::new(".")).unwrap();
     assert_eq!(c.arm.links[1].e_modulus, 1e12);
-    assert_eq!(c.arm.payload_ratio, 0.5);
+    assert_eq!(c.arm.payload_ratio, Some(0.5));
 
     // Without the file text, errors still name the key path (but no line).
     apply_set(&mut doc, "arm.links.0.rho", "-3").unwrap();
@@ -720,4 +724,456 @@ fn bad_set_paths_name_the_argument() {
         &msg,
         &["--set `trajectory.q_end=[1, 2`", "is not a TOML value"],
     );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Cross-sections, the payload in kg, `--set` into quoted grid keys, warnings
+// ---------------------------------------------------------------------------------------------
+
+/// CASE with link 1's `I` and `area` replaced by `section = { <section> }`.
+fn with_section(section: &str) -> String {
+    CASE.replacen("I = 9.0e-11\n", &format!("section = {{ {section} }}\n"), 1)
+        .replacen("area = 1.2e-4\n", "", 1)
+}
+
+/// `int y^2 dA` and `int dA` of a section symmetric about its neutral axis, whose width at the
+/// distance `y` from it is `width(y)`, for `-c < y < c`: the midpoint rule on `n` strips, a
+/// second method beside the closed forms.
+fn strips(c: f64, n: usize, width: impl Fn(f64) -> f64) -> (f64, f64) {
+    let dy = 2.0 * c / n as f64;
+    (0..n).fold((0.0, 0.0), |(i, a), k| {
+        let y = -c + (k as f64 + 0.5) * dy;
+        let w = width(y);
+        (i + y * y * w * dy, a + w * dy)
+    })
+}
+
+fn assert_rel(actual: f64, expected: f64, tol: f64, what: &str) {
+    let rel = (actual - expected).abs() / expected.abs();
+    assert!(
+        rel <= tol,
+        "{what}: {actual:e} vs {expected:e} (relative {rel:.2e} > {tol:e})"
+    );
+}
+
+#[test]
+fn a_rectangle_section_gives_the_strips_i_area_and_outer_fibre() {
+    let c = load(
+        &with_section("shape = \"rectangle\", width = 0.04, thickness = 0.003"),
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let link = &c.arm.links[0];
+    let (b, h): (f64, f64) = (0.04, 0.003);
+    // The closed forms b h^3 / 12, b h and h / 2 ...
+    assert_rel(link.resolved_i(), b * h.powi(3) / 12.0, 1e-15, "I");
+    assert_rel(link.resolved_area(), b * h, 1e-15, "area");
+    assert_eq!(link.resolved_outer_fibre(), Some(h / 2.0));
+    // ... are the paper's Table 1 values for its 40 mm x 3 mm strip ...
+    assert_rel(link.resolved_i(), 9.0e-11, 1e-12, "I against Table 1");
+    assert_rel(link.resolved_area(), 1.2e-4, 1e-12, "area against Table 1");
+    // ... and what strips across the thickness add up to.
+    let (i, a) = strips(h / 2.0, 20_000, |_| b);
+    assert_rel(link.resolved_i(), i, 1e-8, "I against strips");
+    assert_rel(link.resolved_area(), a, 1e-12, "area against strips");
+    // The physics' default outer fibre is a rectangle's: the section gives the same.
+    assert_rel(
+        (3.0 * link.resolved_i() / link.resolved_area()).sqrt(),
+        h / 2.0,
+        1e-12,
+        "sqrt(3 I / A)",
+    );
+    // Link 2 keeps its I and area as written, and no outer fibre of its own.
+    let link2 = &c.arm.links[1];
+    assert_eq!(
+        (link2.resolved_i(), link2.resolved_area()),
+        (9.0e-11, 1.2e-4)
+    );
+    assert_eq!(link2.resolved_outer_fibre(), None);
+}
+
+#[test]
+fn a_tube_section_gives_the_rings_i_area_and_outer_fibre() {
+    use std::f64::consts::PI;
+    for (d, wall) in [(0.02f64, 0.002), (0.02, 0.01), (0.05, 0.0005)] {
+        let c = load(
+            &with_section(&format!(
+                "shape = \"tube\", outer_diameter = {d}, wall = {wall}"
+            )),
+            &[],
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let link = &c.arm.links[0];
+        let di = d - 2.0 * wall;
+        let what = format!("tube {d} x {wall}");
+        assert_rel(
+            link.resolved_i(),
+            PI * (d.powi(4) - di.powi(4)) / 64.0,
+            1e-14,
+            &what,
+        );
+        assert_rel(
+            link.resolved_area(),
+            PI * (d * d - di * di) / 4.0,
+            1e-14,
+            &what,
+        );
+        assert_eq!(link.resolved_outer_fibre(), Some(d / 2.0));
+        // Strips of the ring: width 2 (sqrt(R^2 - y^2) - sqrt(r^2 - y^2)) at height y.
+        let (r_out, r_in) = (d / 2.0, di / 2.0);
+        let chord = |r: f64, y: f64| 2.0 * (r * r - y * y).max(0.0).sqrt();
+        let (i, a) = strips(r_out, 400_000, |y| chord(r_out, y) - chord(r_in, y));
+        assert_rel(
+            link.resolved_i(),
+            i,
+            1e-6,
+            &format!("{what}: I against strips"),
+        );
+        assert_rel(
+            link.resolved_area(),
+            a,
+            1e-6,
+            &format!("{what}: area against strips"),
+        );
+    }
+    // wall = D / 2 is the solid rod: pi D^4 / 64.
+    let c = load(
+        &with_section("shape = \"tube\", outer_diameter = 0.02, wall = 0.01"),
+        &[],
+    )
+    .unwrap();
+    assert_rel(
+        c.arm.links[0].resolved_i(),
+        PI * 0.02f64.powi(4) / 64.0,
+        1e-15,
+        "solid rod",
+    );
+}
+
+#[test]
+fn the_arm_of_a_section_is_the_arm_of_its_i_and_area() {
+    use flexsweep::arm::ArmParams;
+    let section = load(
+        &with_section("shape = \"tube\", outer_diameter = 0.02, wall = 0.002"),
+        &[],
+    )
+    .unwrap();
+    let link = &section.arm.links[0];
+    let (i, a, c) = (
+        link.resolved_i(),
+        link.resolved_area(),
+        link.resolved_outer_fibre().unwrap(),
+    );
+    let written = load(
+        &CASE
+            .replacen(
+                "I = 9.0e-11\n",
+                &format!("I = {i:e}\nouter_fibre = {c:e}\n"),
+                1,
+            )
+            .replacen("area = 1.2e-4\n", &format!("area = {a:e}\n"), 1),
+        &[],
+    )
+    .unwrap();
+    let from_section = ArmParams::from_config(&section.arm);
+    assert_eq!(from_section, ArmParams::from_config(&written.arm));
+    assert_eq!(from_section.links[0].mass(), 7800.0 * a * 0.5);
+    assert_eq!(from_section.links[0].outer_fibre(), 0.01);
+}
+
+#[test]
+fn a_section_beside_i_area_or_outer_fibre_names_both_with_their_lines() {
+    let base = with_section("shape = \"rectangle\", width = 0.04, thickness = 0.003");
+    let at_section = line_of(&base, "section =");
+    for (extra, key) in [
+        ("I = 9.0e-11  # again", "I"),
+        ("area = 1.2e-4  # again", "area"),
+        ("outer_fibre = 0.0015  # again", "outer_fibre"),
+    ] {
+        let text = base.replacen("rho = 7800.0\n", &format!("rho = 7800.0\n{extra}\n"), 1);
+        assert_eq!(
+            message(&text, &[]),
+            format!(
+                "case.toml, line {at_section}: arm.links[0].section and arm.links[0].{key} \
+                 (line {}) are both given: a section gives `I`, `area` and `outer_fibre`; \
+                 remove `{key}` or the section",
+                line_of(&text, "# again")
+            )
+        );
+    }
+    // From the command line, the other key is the `--set`.
+    assert_eq!(
+        message(&base, &["arm.links.0.I=1e-10"]),
+        format!(
+            "case.toml, line {at_section}: arm.links[0].section and arm.links[0].I \
+             (--set `arm.links.0.I=1e-10`) are both given: a section gives `I`, `area` and \
+             `outer_fibre`; remove `I` or the section"
+        )
+    );
+    // Neither a section nor I and area.
+    let text = replace_nth(CASE, "I = 9.0e-11\n", "", 1);
+    assert_eq!(
+        message(&text, &[]),
+        format!(
+            "case.toml, line {}: arm.links[1]: `I` is missing: give `I` (m^4) and `area` \
+             (m^2), or `section = {{ shape = \"rectangle\", width = .., thickness = .. }}` (m)",
+            line_of(CASE, "# link 2")
+        )
+    );
+}
+
+#[test]
+fn a_bad_section_says_what_its_shape_takes() {
+    let at = |text: &str| line_of(text, "section =");
+    let cases = [
+        (
+            "shape = \"rectangle\", width = 0.04",
+            "arm.links[0].section: shape = \"rectangle\" needs `width` and `thickness` (m); \
+             `thickness` is missing",
+        ),
+        (
+            "shape = \"rectangle\", width = 0.04, thickness = 0.003, wall = 0.001",
+            "arm.links[0].section.wall: shape = \"rectangle\" takes `width` and `thickness`; \
+             `wall` belongs to shape = \"tube\"",
+        ),
+        (
+            "shape = \"tube\", outer_diameter = 0.02, thickness = 0.003",
+            "arm.links[0].section.thickness: shape = \"tube\" takes `outer_diameter` and \
+             `wall`; `thickness` belongs to shape = \"rectangle\"",
+        ),
+        (
+            "shape = \"tube\", outer_diameter = 0.02, wall = 0.011",
+            "arm.links[0].section.wall = 0.011: must be at most outer_diameter / 2 = 0.01 (a \
+             solid rod)",
+        ),
+        (
+            "shape = \"rectangle\", width = -0.04, thickness = 0.003",
+            "arm.links[0].section.width = -0.04: must be > 0 (across the plane of motion, m)",
+        ),
+        (
+            "shape = \"rectangle\", width = 1e-200, thickness = 1e-200",
+            "arm.links[0].section = 0: must be > 0 (the area moment of inertia the section \
+             gives, m^4)",
+        ),
+    ];
+    for (section, want) in cases {
+        let text = with_section(section);
+        assert_eq!(
+            message(&text, &[]),
+            format!("case.toml, line {}: {want}", at(&text))
+        );
+    }
+    let text = with_section("shape = \"rectangle\", width = 0.04, thicknes = 0.003");
+    assert_contains(
+        &message(&text, &[]),
+        &[
+            &format!("case.toml, line {}", at(&text)),
+            "unknown key `thicknes` in `arm.links[0].section`; did you mean `thickness`?",
+        ],
+    );
+    let text = with_section("shape = \"square\", width = 0.04, thickness = 0.003");
+    assert_contains(
+        &message(&text, &[]),
+        &[
+            "arm.links[0].section",
+            "unknown variant `square`",
+            "`rectangle`",
+            "`tube`",
+        ],
+    );
+    let text = with_section("width = 0.04, thickness = 0.003");
+    assert_contains(
+        &message(&text, &[]),
+        &["arm.links[0].section", "missing field `shape`"],
+    );
+}
+
+#[test]
+fn a_section_survives_a_round_trip_through_toml() {
+    let c = load(
+        &with_section("shape = \"tube\", outer_diameter = 0.02, wall = 0.002"),
+        &[],
+    )
+    .unwrap();
+    let again = load(&toml::to_string(&c).unwrap(), &[]).unwrap();
+    assert_eq!(again, c);
+}
+
+#[test]
+fn the_payload_is_a_mass_in_kg_or_a_ratio_not_both() {
+    use flexsweep::arm::ArmParams;
+    // A mass in kg is carried as given.
+    let text = CASE.replace("payload_ratio = 0.0", "payload_mass = 0.5");
+    let c = load(&text, &[]).unwrap();
+    assert_eq!((c.arm.payload_mass, c.arm.payload_ratio), (Some(0.5), None));
+    assert_eq!(ArmParams::from_config(&c.arm).payload_mass, 0.5);
+    // A ratio is a multiple of the last link's mass, rho A L.
+    let c = load_case(&["arm.payload_ratio=2"]);
+    assert_eq!(
+        ArmParams::from_config(&c.arm).payload_mass,
+        2.0 * (7800.0 * 1.2e-4 * 0.5)
+    );
+    // Neither: no payload.
+    let c = load(&CASE.replace("payload_ratio = 0.0\n", ""), &[]).unwrap();
+    assert_eq!((c.arm.payload_mass, c.arm.payload_ratio), (None, None));
+    assert_eq!(ArmParams::from_config(&c.arm).payload_mass, 0.0);
+    // Both: each named where it was written.
+    let text = CASE.replace(
+        "payload_ratio = 0.0",
+        "payload_ratio = 0.0\npayload_mass = 0.5",
+    );
+    assert_eq!(
+        message(&text, &[]),
+        format!(
+            "case.toml, line {}: arm.payload_mass and arm.payload_ratio (line {}) are both \
+             given: give the payload as `payload_mass` (kg) or as `payload_ratio` (a multiple \
+             of the last link's mass), not both",
+            line_of(&text, "payload_mass"),
+            line_of(&text, "payload_ratio")
+        )
+    );
+    assert_eq!(
+        message(CASE, &["arm.payload_mass=0.5"]),
+        format!(
+            "--set `arm.payload_mass=0.5`: arm.payload_mass and arm.payload_ratio (case.toml, \
+             line {}) are both given: give the payload as `payload_mass` (kg) or as \
+             `payload_ratio` (a multiple of the last link's mass), not both",
+            line_of(CASE, "payload_ratio")
+        )
+    );
+    assert_eq!(
+        message(
+            &CASE.replace("payload_ratio = 0.0", "payload_mass = -1"),
+            &[]
+        ),
+        format!(
+            "case.toml, line {}: arm.payload_mass = -1: must be >= 0 (payload mass, kg)",
+            line_of(CASE, "payload_ratio")
+        )
+    );
+}
+
+#[test]
+fn set_goes_into_a_grid_key_written_with_dots() {
+    // `"trajectory.vm" = {..}` is one key of [grid]: `--set grid.trajectory.vm.from=..` changes
+    // it rather than adding a second, nested `trajectory.vm` beside it.
+    let text = format!("{CASE}[grid]\n\"trajectory.vm\" = {{ from = 3.0, to = 4.7, steps = 3 }}\n");
+    let c = load(
+        &text,
+        &["grid.trajectory.vm.from=3.5", "grid.trajectory.vm.steps=4"],
+    )
+    .unwrap();
+    let grid = c.grid.unwrap();
+    assert_eq!(grid.keys().collect::<Vec<_>>(), vec!["trajectory.vm"]);
+    let axis = &grid["trajectory.vm"];
+    assert_eq!(axis["from"].as_float(), Some(3.5));
+    assert_eq!(axis["to"].as_float(), Some(4.7));
+    assert_eq!(axis["steps"].as_integer(), Some(4));
+    // The whole axis, too.
+    let c = load(&text, &["grid.trajectory.vm=[4.0]"]).unwrap();
+    assert_eq!(
+        c.grid.unwrap()["trajectory.vm"].as_array().map(Vec::len),
+        Some(1)
+    );
+    // Written as nested keys, the same path still reaches it.
+    let nested = format!("{CASE}[grid]\ntrajectory.vm = {{ from = 3.0, to = 4.7, steps = 3 }}\n");
+    let c = load(&nested, &["grid.trajectory.vm.from=3.5"]).unwrap();
+    assert_eq!(
+        c.grid.unwrap()["trajectory"]["vm"]["from"].as_float(),
+        Some(3.5)
+    );
+    // A key the grid does not have is added, as before.
+    let c = load(&text, &["grid.trajectory.t_acc=[0.1]"]).unwrap();
+    assert_eq!(
+        c.grid.unwrap()["trajectory"]["t_acc"]
+            .as_array()
+            .map(Vec::len),
+        Some(1)
+    );
+}
+
+/// The warnings of `case.toml` (CASE with a table trajectory from `ref.csv`) beside `ref.csv`.
+fn table_warnings(name: &str, csv: &str) -> Vec<String> {
+    let dir = std::env::temp_dir().join(format!("flexsweep-config-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("ref.csv"), csv).unwrap();
+    let text = CASE.replace(
+        "profile = \"trapezoidal\"",
+        "profile = \"table\"\nfile = \"ref.csv\"",
+    );
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    let c = Config::load(&dir.join("case.toml"), &[]).unwrap_or_else(|e| panic!("{e}"));
+    let warnings = c.warnings();
+    std::fs::remove_dir_all(&dir).unwrap();
+    warnings
+}
+
+/// Rows `t, q_1, q_2[, qd_1, qd_2]` of q = (a t, -a t) on 0..0.5 s, velocities `qd0` at t = 0
+/// and `a` elsewhere when `qd0` is given.
+fn ramp_csv(a: f64, qd0: Option<f64>) -> String {
+    let mut out = String::from(if qd0.is_some() {
+        "t,q_1,q_2,qd_1,qd_2\n"
+    } else {
+        "t,q_1,q_2\n"
+    });
+    for k in 0..=5 {
+        let t = 0.1 * k as f64;
+        out += &match qd0 {
+            None => format!("{t},{},{}\n", a * t, -a * t),
+            Some(v) => {
+                let qd = if k == 0 { v } else { a };
+                format!("{t},{},{},{qd},{}\n", a * t, -a * t, -qd)
+            }
+        };
+    }
+    out
+}
+
+#[test]
+fn a_table_that_starts_moving_while_the_arm_is_at_rest_is_warned_about() {
+    // Positions only on a straight line: the natural spline is that line, so it starts at the
+    // line's slope, 2 rad/s, at both joints.
+    let warnings = table_warnings("ramp", &ramp_csv(2.0, None));
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert_eq!(
+        warnings[0],
+        "trajectory.file `ref.csv` gives positions only: its spline starts at t = 0 s with 2 \
+         rad/s at joint 1, -2 rad/s at joint 2 while the arm starts at rest, so every model \
+         starts behind the reference; for a move from rest, add columns qd_1..qd_2 (rad/s) \
+         with 0 in the first row (the table is then a cubic Hermite through q and qd)"
+    );
+    // qd given, and not zero at the start: the same jump, a shorter cure.
+    assert_eq!(
+        table_warnings("ramp_qd", &ramp_csv(2.0, Some(0.5))),
+        vec![
+            "trajectory.file `ref.csv` starts at t = 0 s with 0.5 rad/s at joint 1, -0.5 rad/s \
+             at joint 2 while the arm starts at rest, so every model starts behind the \
+             reference; for a move from rest, give qd_j = 0 in its first row"
+                .to_string()
+        ]
+    );
+    // qd = 0 in the first row: nothing to say; nor for the trapezoid.
+    assert!(table_warnings("rest", &ramp_csv(2.0, Some(0.0))).is_empty());
+    assert!(load_case(&[]).warnings().is_empty());
+    // Samples of a quintic rest-to-rest move (zero velocity and acceleration at the start, as
+    // the natural spline assumes): its start speed is far below a thousandth of the mean speed
+    // (open loop, an error in the start velocity v0 stays and grows as v0 t: err_pct is off by
+    // 100 v0 / mean speed points, here far below 0.1), so no warning.
+    let csv = |shape: &dyn Fn(f64) -> f64| {
+        let mut out = String::from("t,q_1,q_2\n");
+        for k in 0..=100 {
+            let s = 0.01 * k as f64;
+            out += &format!("{s},{},{}\n", shape(s), -shape(s));
+        }
+        out
+    };
+    let quintic = |s: f64| s.powi(3) * (10.0 - 15.0 * s + 6.0 * s * s);
+    assert!(table_warnings("quintic", &csv(&quintic)).is_empty());
+    // 1 - cos starts at rest but accelerating, which a natural spline (zero acceleration at its
+    // ends) cannot follow: it starts at 0.028 rad/s (about 0.29 h q''(0)), 1.4 % of the mean
+    // speed, enough to shift err_pct by a point: warned.
+    let cosine = |s: f64| 1.0 - (std::f64::consts::PI * s).cos();
+    let warnings = table_warnings("cosine", &csv(&cosine));
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert_contains(&warnings[0], &["positions only", "qd_1..qd_2"]);
 }

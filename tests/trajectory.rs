@@ -970,3 +970,54 @@ fn table_errors_name_the_problem() {
     ));
     assert_contains(&text, &["qdd is given without qd"]);
 }
+
+#[test]
+fn a_table_says_how_it_starts() {
+    use flexsweep::trajectory::{sig, TableStart};
+    // The natural spline through q = (0, 1, 4) at t = (0.5, 1.5, 2.5), by hand: slopes 1 and 3,
+    // second derivatives m = (0, 6 (3 - 1) / (2 (1 + 1)), 0) = (0, 3, 0), so it starts with the
+    // slope 1 - h (2 m_0 + m_1) / 6 = 0.5.
+    let t =
+        Trajectory::from_table(vec![0.5, 1.5, 2.5], vec![vec![0.0, 1.0, 4.0]], None, None).unwrap();
+    let start = t.table_start().unwrap();
+    assert_eq!(start.t_0, 0.5);
+    assert!(!start.qd_given);
+    assert_close(start.qd[0], 0.5, 1e-15, "spline slope at t_0");
+    // Just after t_0 the reference moves at that slope, just before it holds still.
+    assert_close(
+        at_side(&t, 0.5, Side::After).qd[0],
+        0.5,
+        1e-15,
+        "qd after t_0",
+    );
+    assert_eq!(at_side(&t, 0.5, Side::Before).qd[0], 0.0);
+    // Largest distance from the first sample (4 rad) over the duration (2 s).
+    assert_eq!(start.mean_speed, vec![2.0]);
+
+    // With qd given, its first row is the start.
+    let t = Trajectory::from_table(
+        vec![0.0, 1.0],
+        vec![vec![0.0, 1.0], vec![0.0, -1.0]],
+        Some(vec![vec![0.0, 0.0], vec![-0.25, 0.0]]),
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        t.table_start(),
+        Some(TableStart {
+            t_0: 0.0,
+            qd: vec![0.0, -0.25],
+            qd_given: true,
+            mean_speed: vec![1.0, 1.0],
+        })
+    );
+    // The closed-form profiles start at rest: nothing to say.
+    let quintic = Trajectory::quintic(&Q_START, &Q_END, T_F).unwrap();
+    assert_eq!(quintic.table_start(), None);
+
+    // Masses and speeds in messages: five significant digits, no rounding noise.
+    assert_eq!(sig(0.4999968000000001).to_string(), "0.5");
+    assert_eq!(sig(15.432 * 0.0324).to_string(), "0.5");
+    assert_eq!(sig(7.2222222).to_string(), "7.2222");
+    assert_eq!(sig(1.25e-7).to_string(), "1.25e-7");
+}

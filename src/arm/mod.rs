@@ -92,13 +92,13 @@ impl ArmParams {
             .map(|l| LinkParams {
                 length: l.length,
                 e_modulus: l.e_modulus,
-                i_area: l.i_area,
+                i_area: l.resolved_i(),
                 rho: l.rho,
-                area: l.area,
+                area: l.resolved_area(),
                 elements: l.elements,
                 modes: l.modes,
                 zeta: l.zeta,
-                outer_fibre: l.outer_fibre,
+                outer_fibre: l.resolved_outer_fibre(),
                 yield_strength: l.yield_strength,
                 kinematics: l.kinematics,
             })
@@ -118,7 +118,9 @@ impl ArmParams {
         ArmParams {
             g: c.g,
             foreshortening: c.foreshortening,
-            payload_mass: c.payload_ratio * last_mass,
+            payload_mass: c
+                .payload_mass
+                .unwrap_or_else(|| c.payload_ratio.unwrap_or(0.0) * last_mass),
             payload_inertia: c.payload_inertia,
             links,
             joints,
