@@ -774,3 +774,302 @@ fn paths_the_file_leaves_to_their_default_are_parameters() {
     assert_eq!(cfg.arm.links[1].modes, Some(2));
     assert_eq!(cfg.arm.links[0].yield_strength, Some(3e8));
 }
+
+// ---------------------------------------------------------------------------------------------
+// Zip groups inside a product
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn a_zip_group_moves_its_axes_together_across_the_other_axes() {
+    // t_f (3 values) x (width, thickness) zipped (2 pairs): 6 points, t_f slowest, the pair's
+    // i-th values together; named by path and by name alike.
+    for zip in [
+        "zip = [[\"arm.links.0.section.width\", \"arm.links.0.section.thickness\"]]",
+        "zip = [[\"width\", \"thickness\"]]",
+        "combine = \"product\"\nzip = [[\"thickness\", \"arm.links.0.section.width\"]]",
+    ] {
+        let g = grid(&format!(
+            "[grid]\n{zip}\n\"trajectory.t_f\" = [0.5, 0.6, 0.7]\n\
+             \"arm.links.0.section.width\" = [0.04, 0.05]\n\
+             \"arm.links.0.section.thickness\" = [0.003, 0.004]"
+        ));
+        assert_eq!(g.combine, Combine::Grouped, "{zip}");
+        assert_eq!(g.names(), vec!["t_f", "width", "thickness"]);
+        assert_eq!(g.dimensions(), &[vec![0], vec![1, 2]]);
+        assert_eq!(g.len(), 6);
+        let mut want = vec![];
+        for t_f in [0.5, 0.6, 0.7] {
+            for (w, h) in [(0.04, 0.003), (0.05, 0.004)] {
+                want.push(vec![Value::Float(t_f), Value::Float(w), Value::Float(h)]);
+            }
+        }
+        assert_eq!(g.points().collect::<Vec<_>>(), want, "{zip}");
+    }
+}
+
+#[test]
+fn a_zip_group_sits_where_its_first_axis_is() {
+    // Axes a, b, c with a and c zipped: the group (a, c) is the first dimension, b the second
+    // and fastest; the axis columns stay a, b, c.
+    let g = grid(
+        "[grid]\nzip = [[\"c.z\", \"a.x\"]]\na.x = [1, 2]\nb.y = [10, 20, 30]\nc.z = [100, 200]",
+    );
+    assert_eq!(g.dimensions(), &[vec![0, 2], vec![1]]);
+    let points: Vec<Vec<i64>> = g
+        .points()
+        .map(|p| p.iter().map(|v| v.as_integer().unwrap()).collect())
+        .collect();
+    assert_eq!(
+        points,
+        vec![
+            vec![1, 10, 100],
+            vec![1, 20, 100],
+            vec![1, 30, 100],
+            vec![2, 10, 200],
+            vec![2, 20, 200],
+            vec![2, 30, 200],
+        ]
+    );
+    // Two groups and a lone axis: 2 x 3 x 2 points, the lone axis in its place.
+    let g = grid(
+        "[grid]\nzip = [[\"a.x\", \"b.y\"], [\"c.z\", \"d.w\"]]\na.x = [1, 2]\nb.y = [3, 4]\n\
+         e.v = [5, 6, 7]\nc.z = [8, 9]\nd.w = [10, 11]",
+    );
+    assert_eq!(g.dimensions(), &[vec![0, 1], vec![2], vec![3, 4]]);
+    assert_eq!(g.len(), 12);
+    let p = g.point(9); // (1, 1, 1) in (2, 3, 2): a = 2, e = 6, c = 9
+    let ints: Vec<i64> = p.iter().map(|v| v.as_integer().unwrap()).collect();
+    assert_eq!(ints, vec![2, 4, 6, 9, 11]);
+    // `zip = []` is a plain product, and the old meanings stay.
+    let g = grid("[grid]\nzip = []\na.x = [1, 2]\nb.y = [3, 4]");
+    assert_eq!((g.combine, g.len()), (Combine::Product, 4));
+    let g = grid("[grid]\na.x = [1, 2]\nb.y = [3, 4]");
+    assert_eq!(g.dimensions(), &[vec![0], vec![1]]);
+    let g = grid("[grid]\ncombine = \"zip\"\na.x = [1, 2]\nb.y = [3, 4]");
+    assert_eq!(g.dimensions(), &[vec![0, 1]]);
+}
+
+#[test]
+fn bad_zip_groups_say_what_is_wrong() {
+    let axes = "a.x = [1, 2]\nb.y = [3, 4, 5]\nc.z = [6, 7]";
+    let cases = [
+        (
+            "zip = [[\"a.x\", \"b.y\"]]",
+            "grid.zip: group 1 zips axes of equal length, but `a.x` has 2 values, `b.y` has 3 \
+             values; give them equal lengths",
+        ),
+        (
+            "zip = [[\"a.x\", \"zz\"]]",
+            "grid.zip: group 1: `zz` is not an axis of the grid; did you mean `z`? axes (path \
+             and name): `a.x` (x), `b.y` (y), `c.z` (z)",
+        ),
+        (
+            "zip = [[\"a.x\", \"qq\"]]",
+            "grid.zip: group 1: `qq` is not an axis of the grid; axes (path and name): `a.x` \
+             (x), `b.y` (y), `c.z` (z)",
+        ),
+        ("zip = [[\"a.x\", \"c.zz\"]]", "did you mean `c.z`?"),
+        (
+            "zip = [[\"a.x\", \"c.z\"], [\"z\", \"b.y\"]]",
+            "grid.zip: `z` is in groups 1 and 2; an axis is zipped in one group",
+        ),
+        (
+            "zip = [[\"a.x\", \"x\"]]",
+            "grid.zip: group 1: `x` is listed twice",
+        ),
+        (
+            "zip = [[\"a.x\"]]",
+            "grid.zip: group 1 lists 1 axis; a group zips two or more axes",
+        ),
+        (
+            "zip = [\"a.x\", \"c.z\"]",
+            "group 1 must be a list of axis names or paths",
+        ),
+        ("zip = \"a.x\"", "grid.zip: must be a list of groups"),
+        (
+            "combine = \"zip\"\nzip = [[\"a.x\", \"c.z\"]]",
+            "grid.zip: give `combine = \"zip\"` (every axis together) or `zip` groups, not both",
+        ),
+        (
+            "sample = { n = 4 }\nzip = [[\"a.x\", \"c.z\"]]",
+            "grid.zip: give `sample` or `zip`, not both",
+        ),
+        (
+            "zpi = [[\"a.x\", \"c.z\"]]",
+            "grid: unknown key `zpi`; did you mean `zip`?",
+        ),
+    ];
+    for (zip, want) in cases {
+        let message = error(&format!("[grid]\n{zip}\n{axes}"));
+        assert_contains(&message, &[want]);
+    }
+}
+
+#[test]
+fn zip_group_errors_carry_the_line_of_zip() {
+    let (message, line) = plan_error(
+        "\"trajectory.vm\" = [3.4558, 4.0]\n\"arm.g\" = [9.81]\nzip = [[\"vm\", \"g\"]]",
+        "[[\"vm\", \"g\"]]",
+    );
+    assert_contains(
+        &message,
+        &[&format!(
+            "study.toml, line {line}: grid.zip: group 1 zips axes of equal length"
+        )],
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Section dimensions and the payload mass as axes; `--set` on the grid
+// ---------------------------------------------------------------------------------------------
+
+/// `paper.toml` with both links given by a rectangle section (its 40 mm x 3 mm strip) instead
+/// of `I` and `area`, and `grid` (lines under `[grid]`) as its grid.
+fn section_study(grid: &str) -> String {
+    let head = &PAPER[..PAPER.find("\n[grid]").unwrap()];
+    let mut text = String::new();
+    for line in head.lines() {
+        let line = if line.starts_with("I = ") {
+            "section = { shape = \"rectangle\", width = 0.04, thickness = 0.003 }"
+        } else if line.starts_with("area = ") {
+            continue;
+        } else {
+            line
+        };
+        text += line;
+        text += "\n";
+    }
+    format!("{text}\n[grid]\n{grid}\n")
+}
+
+fn plan(text: &str, sets: &[(&str, &str)]) -> Result<flexsweep::sweep::plan::Plan, String> {
+    let sets: Vec<(String, String)> = sets
+        .iter()
+        .map(|(p, v)| (p.to_string(), v.to_string()))
+        .collect();
+    flexsweep::sweep::plan::Plan::from_toml_str(text, "study.toml", Path::new("."), &sets)
+        .map_err(|e| e.to_string())
+}
+
+#[test]
+fn a_section_dimension_is_an_ordinary_axis() {
+    // Link 1's thickness, crossed with t_f: each point's I and area are the strip's.
+    let text = section_study(
+        "\"trajectory.t_f\" = [0.6, 0.8]\n\"arm.links.0.section.thickness\" = [0.002, 0.003, 0.004]",
+    );
+    let p = plan(&text, &[]).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(p.axis_names(), vec!["t_f", "thickness"]);
+    assert_eq!(p.n_points(), 6);
+    for point in 0..6 {
+        let cfg = p.point_config(point).unwrap();
+        let h = [0.002, 0.003, 0.004][point % 3];
+        let l0 = &cfg.arm.links[0];
+        assert!((l0.resolved_i() - 0.04 * h * h * h / 12.0).abs() <= 1e-15 * l0.resolved_i());
+        assert!((l0.resolved_area() - 0.04 * h).abs() <= 1e-15 * l0.resolved_area());
+        assert_eq!(l0.resolved_outer_fibre(), Some(h / 2.0));
+        // Link 2 keeps the file's strip.
+        assert_eq!(
+            cfg.arm.links[1].section.as_ref().unwrap().thickness,
+            Some(0.003)
+        );
+    }
+    // `*`: both links' thickness together; zipped with their width, crossed with t_f.
+    let text = section_study(
+        "zip = [[\"width\", \"thickness\"]]\n\"trajectory.t_f\" = [0.6, 0.8]\n\
+         \"arm.links.*.section.width\" = [0.03, 0.05]\n\
+         \"arm.links.*.section.thickness\" = [0.002, 0.004]",
+    );
+    let p = plan(&text, &[]).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(p.n_points(), 4);
+    let cfg = p.point_config(3).unwrap(); // t_f = 0.8, (0.05, 0.004)
+    for link in &cfg.arm.links {
+        assert_eq!(
+            (link.resolved_i(), link.resolved_area()),
+            (0.05 * 0.004f64.powi(3) / 12.0, 0.05 * 0.004)
+        );
+    }
+    // A file whose link has `I` and an axis for a section dimension: the schema says why.
+    let head = &PAPER[..PAPER.find("\n[grid]").unwrap()];
+    let text = format!("{head}\n[grid]\n\"arm.links.0.section.thickness\" = [0.002, 0.003]\n");
+    assert!(plan(&text, &[])
+        .unwrap_err()
+        .contains("missing field `shape`"));
+    // An axis of `I` beside a link with a section: refused before anything runs, both named.
+    let text = section_study("\"arm.links.0.I\" = [1e-10, 2e-10]");
+    let message = plan(&text, &[]).unwrap_err();
+    assert_contains(
+        &message,
+        &[
+            "grid.arm.links.0.I",
+            "arm.links[0].section and arm.links[0].I",
+            "are both given",
+        ],
+    );
+}
+
+#[test]
+fn the_payload_mass_is_an_axis() {
+    let head = &PAPER[..PAPER.find("\n[grid]").unwrap()];
+    let no_ratio = head.replace("payload_ratio = 0.0", "");
+    let p = plan(
+        &format!("{no_ratio}\n[grid]\n\"arm.payload_mass\" = [0.0, 0.25, 0.5]\n"),
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    for (point, kg) in [0.0, 0.25, 0.5].into_iter().enumerate() {
+        let scenario =
+            flexsweep::simulate::Scenario::from_config(&p.point_config(point).unwrap()).unwrap();
+        assert_eq!(scenario.arm.payload_mass, kg);
+    }
+    // Beside `payload_ratio` in the file: refused at planning, naming both.
+    let message = plan(
+        &format!("{head}\n[grid]\n\"arm.payload_mass\" = [0.25, 0.5]\n"),
+        &[],
+    )
+    .unwrap_err();
+    assert_contains(
+        &message,
+        &[
+            "grid.arm.payload_mass",
+            "arm.payload_mass and arm.payload_ratio",
+        ],
+    );
+}
+
+#[test]
+fn a_grid_error_from_the_command_line_names_the_set_not_a_line() {
+    let move_time = include_str!("../sweeps/move_time.toml");
+    let message = plan(move_time, &[("grid.trajectory.t_f.from", "0")]).unwrap_err();
+    assert_eq!(
+        message,
+        "--set `grid.trajectory.t_f.from=0`: grid.trajectory.t_f: with `log = true`, `from` \
+         and `to` must be > 0, found from = 0, to = 10"
+    );
+    // The same set with a good value changes the axis the file wrote (one axis, not two).
+    let p = plan(move_time, &[("grid.trajectory.t_f.from", "0.5")]).unwrap();
+    assert_eq!(p.axis_names(), vec!["t_f", "E"]);
+    assert_eq!(p.grid.axes[0].values[0], Value::Float(0.5));
+    assert_eq!(p.grid.axes[0].values.len(), 20);
+    // A whole-grid error after a `--set` under grid is the set's; one the file alone makes
+    // keeps its line.
+    let message = plan(move_time, &[("grid.zip", "[[\"t_f\", \"E\"]]")]).unwrap_err();
+    assert!(
+        message.starts_with("--set `grid.zip=[[\"t_f\", \"E\"]]`: grid.zip: group 1"),
+        "{message}"
+    );
+    let (message, line) = plan_error("\"trajectory.vm\" = { from = 3.0, to = 4.0 }", "from = 3.0");
+    assert!(
+        message.starts_with(&format!("study.toml, line {line}:")),
+        "{message}"
+    );
+    // A set elsewhere does not take the blame.
+    let message = plan(
+        move_time,
+        &[("arm.g", "0"), ("grid.arm.links.1.E.log", "1")],
+    )
+    .unwrap_err();
+    assert!(
+        message.starts_with("--set `grid.arm.links.1.E.log=1`:"),
+        "{message}"
+    );
+}

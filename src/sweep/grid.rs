@@ -18,10 +18,16 @@
 //! walked, their keys joined with `.`, down to a list or to a table that holds `from` or `values`
 //! (or any other axis key); that is an axis. Both spellings give the same grid.
 //!
-//! Two keys at the top of `[grid]` are reserved:
+//! Three keys at the top of `[grid]` are reserved:
 //!
 //! - `combine = "product"` (the default: every combination) or `"zip"` (the i-th values of all
 //!   axes together; the axes must have equal lengths);
+//! - `zip = [["a", "b"], ...]`: groups of axes that move together inside a product. Each group
+//!   lists two or more axes, each by its path as written under `[grid]` (`"trajectory.vm"`) or by
+//!   its name (`vm`); the axes of a group have equal lengths and take their i-th values together,
+//!   and the group is crossed with every other axis and group. An axis is in at most one group.
+//!   `zip` goes with `combine = "product"` (or no `combine`), not with `"zip"` or `sample`;
+//!   `zip = []` is a plain product. Such a grid is [`Combine::Grouped`];
 //! - `sample = { n = 64, seed = 0, method = "lhs" }` draws `n` random points instead. Every axis must
 //!   then be a range `{ from, to }` (`steps` is not needed and is ignored; `log = true` draws
 //!   log-uniformly). `method = "lhs"` (the default) is a Latin hypercube, `"uniform"` independent
@@ -36,7 +42,12 @@
 //!
 //! Axes are in the order the file writes them (the project's `toml` keeps table order,
 //! `preserve_order`): the first axis is the x of the domain map and of the boundaries, the
-//! second its y. Points are row-major: the last axis varies fastest.
+//! second its y. Points are row-major: the last axis varies fastest. With `zip` groups the points
+//! are row-major over the *dimensions* ([`Grid::dimensions`]): each group is one dimension, in
+//! the place of its first axis in axis order, and each other axis is one; the last dimension
+//! varies fastest. For axes `t_f` (3 values), `width`, `thickness` (2 each) with `zip =
+//! [["width", "thickness"]]` the 6 points are `(t_f_0, w_0, h_0), (t_f_0, w_1, h_1), (t_f_1, w_0,
+//! h_0), ...`. The axis columns of the outputs stay in axis order.
 //!
 //! # Sampling, exactly
 //!
@@ -68,7 +79,7 @@ const AXIS_KEYS: &[&str] = &["from", "to", "steps", "log", "values", "name"];
 /// Keys of `sample`.
 const SAMPLE_KEYS: &[&str] = &["n", "seed", "method"];
 /// Reserved keys at the top of `[grid]`.
-const RESERVED_KEYS: &[&str] = &["combine", "sample"];
+const RESERVED_KEYS: &[&str] = &["combine", "sample", "zip"];
 const COMBINE_NAMES: &[&str] = &["product", "zip"];
 const METHOD_NAMES: &[&str] = &["lhs", "uniform"];
 
@@ -157,6 +168,9 @@ pub enum Combine {
     Product,
     /// The i-th values of all axes together.
     Zip,
+    /// Every combination of the `zip` groups (the i-th values of a group's axes together) and
+    /// the other axes, row-major: a group takes the place of its first axis.
+    Grouped,
     /// `n` random points; the drawn values are the axes' `values`.
     Sample {
         n: usize,
@@ -168,9 +182,13 @@ pub enum Combine {
 /// The axes of a sweep and how they combine into points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grid {
-    /// Sorted by path (see the module docs).
+    /// In the order the file writes them (see the module docs).
     pub axes: Vec<Axis>,
     pub combine: Combine,
+    /// The dimensions of the points, each a list of axes (indices into `axes`) that take their
+    /// i-th values together, in the order they vary (the last fastest): one per axis for a
+    /// product, a `zip` group as one, all axes as one for `combine = "zip"` and `sample`.
+    dims: Vec<Vec<usize>>,
 }
 
 impl Grid {
@@ -178,7 +196,7 @@ impl Grid {
     /// `*` segments are checked (each must stand for a non-empty array of the scenario).
     pub fn from_table(grid: &Table, doc: &Table) -> Result<Grid, GridError> {
         let sample = grid.get("sample").map(parse_sample).transpose()?;
-        let combine = match (grid.get("combine"), sample) {
+        let mut combine = match (grid.get("combine"), sample) {
             (Some(_), Some(_)) => {
                 return Err(invalid(
                     "combine",
@@ -189,6 +207,27 @@ impl Grid {
             (None, Some(sample)) => sample,
             (None, None) => Combine::Product,
         };
+        let zip_groups = grid.get("zip").map(parse_zip).transpose()?;
+        if let Some(groups) = &zip_groups {
+            match combine {
+                Combine::Sample { .. } => {
+                    return Err(invalid(
+                        "zip",
+                        "give `sample` or `zip`, not both: `sample` draws its own points",
+                    ))
+                }
+                Combine::Zip => {
+                    return Err(invalid(
+                        "zip",
+                        "give `combine = \"zip\"` (every axis together) or `zip` groups, not both",
+                    ))
+                }
+                Combine::Product | Combine::Grouped if !groups.is_empty() => {
+                    combine = Combine::Grouped
+                }
+                _ => {}
+            }
+        }
         let sampling = matches!(combine, Combine::Sample { .. });
 
         let mut specs = Vec::new();
@@ -221,7 +260,8 @@ impl Grid {
             }
         }
         if matches!(combine, Combine::Product) {
-            // Also before any value is built: a product that overflows is refused at once.
+            // Also before any value is built: a product that overflows is refused at once (a
+            // grid of `zip` groups is counted once its groups are known, below).
             let spec_lengths: Vec<(String, usize)> = specs
                 .iter()
                 .map(|spec| {
@@ -294,11 +334,16 @@ impl Grid {
 
         check_targets(&axes, doc)?;
 
+        let dims = match combine {
+            Combine::Product => (0..axes.len()).map(|k| vec![k]).collect(),
+            Combine::Grouped => group_dims(&axes, zip_groups.as_deref().unwrap_or_default())?,
+            Combine::Zip | Combine::Sample { .. } => vec![(0..axes.len()).collect()],
+        };
         match combine {
-            Combine::Product => {
-                let total = axes
-                    .iter()
-                    .try_fold(1usize, |acc, axis| acc.checked_mul(axis.values.len()));
+            Combine::Product | Combine::Grouped => {
+                let total = dims.iter().try_fold(1usize, |acc, dim: &Vec<usize>| {
+                    acc.checked_mul(axes[dim[0]].values.len())
+                });
                 if total.is_none() {
                     return Err(GridError::TooManyPoints {
                         lengths: lengths(&axes),
@@ -333,25 +378,27 @@ impl Grid {
                 }
             }
         }
-        Ok(Grid { axes, combine })
+        Ok(Grid {
+            axes,
+            combine,
+            dims,
+        })
     }
 
     /// Number of points (saturating at `usize::MAX`, which [`Grid::from_table`] never reaches).
     pub fn len(&self) -> usize {
-        match self.combine {
-            Combine::Product => self
-                .axes
-                .iter()
-                .try_fold(1usize, |acc, axis| acc.checked_mul(axis.values.len()))
-                .unwrap_or(usize::MAX),
-            Combine::Zip => self
-                .axes
-                .iter()
-                .map(|axis| axis.values.len())
-                .min()
-                .unwrap_or(0),
-            Combine::Sample { n, .. } => n,
-        }
+        self.dims
+            .iter()
+            .try_fold(1usize, |acc, dim| {
+                acc.checked_mul(self.axes[dim[0]].values.len())
+            })
+            .unwrap_or(usize::MAX)
+    }
+
+    /// The dimensions of the points: lists of axes (indices into `axes`) that take their i-th
+    /// values together, the last varying fastest (see [`Grid`]'s `dims`).
+    pub fn dimensions(&self) -> &[Vec<usize>] {
+        &self.dims
     }
 
     pub fn is_empty(&self) -> bool {
@@ -365,29 +412,21 @@ impl Grid {
             index < len,
             "grid point {index} is out of range: the grid has {len} points"
         );
-        match self.combine {
-            Combine::Product => {
-                let mut rest = index;
-                let mut point: Vec<Value> = self
-                    .axes
-                    .iter()
-                    .rev()
-                    .map(|axis| {
-                        let n = axis.values.len();
-                        let value = axis.values[rest % n].clone();
-                        rest /= n;
-                        value
-                    })
-                    .collect();
-                point.reverse();
-                point
+        // Row-major over the dimensions, the last fastest; each axis of a dimension at its index.
+        let mut at = vec![0; self.axes.len()];
+        let mut rest = index;
+        for dim in self.dims.iter().rev() {
+            let n = self.axes[dim[0]].values.len();
+            for &k in dim {
+                at[k] = rest % n;
             }
-            Combine::Zip | Combine::Sample { .. } => self
-                .axes
-                .iter()
-                .map(|axis| axis.values[index].clone())
-                .collect(),
+            rest /= n;
         }
+        self.axes
+            .iter()
+            .zip(at)
+            .map(|(axis, i)| axis.values[i].clone())
+            .collect()
     }
 
     /// All points in order.
@@ -512,6 +551,16 @@ pub enum GridError {
         fmt_lengths(lengths)
     )]
     TooManyPoints { lengths: Vec<(String, usize)> },
+    #[error(
+        "grid.zip: group {} zips axes of equal length, but {}; give them equal lengths",
+        group + 1,
+        fmt_lengths(lengths)
+    )]
+    GroupLengths {
+        /// from 0, in the order `zip` lists the groups
+        group: usize,
+        lengths: Vec<(String, usize)>,
+    },
 }
 
 impl GridError {
@@ -525,6 +574,7 @@ impl GridError {
             GridError::DuplicateName { second, .. } | GridError::Overlap { second, .. } => {
                 Some(second)
             }
+            GridError::GroupLengths { .. } => return Some("zip"),
             GridError::NoAxes | GridError::ZipLengths { .. } | GridError::TooManyPoints { .. } => {
                 None
             }
@@ -566,6 +616,35 @@ pub fn grid_line(text: &str, path: Option<&str>) -> Option<usize> {
     };
     let before = text.get(..offset).unwrap_or(text);
     Some(before.matches('\n').count() + 1)
+}
+
+/// The last `--set` (as `(path, value)`) that wrote the `[grid]` key `path` (`trajectory.t_f`),
+/// a key inside it (`grid.trajectory.t_f.from`) or a table above it (`grid`); for an error about
+/// the whole grid (`path` is `None`), the last `--set` of anything under `grid`. `None` where the
+/// file alone is to blame.
+pub fn grid_set<'a>(
+    sets: &'a [(String, String)],
+    path: Option<&str>,
+) -> Option<&'a (String, String)> {
+    sets.iter().rev().find(|(set, _)| {
+        let rel = match set.strip_prefix("grid") {
+            Some("") => "",
+            Some(rest) => match rest.strip_prefix('.') {
+                Some(rel) => rel,
+                None => return false,
+            },
+            None => return false,
+        };
+        match path {
+            None => true,
+            Some(path) => {
+                rel.is_empty()
+                    || rel == path
+                    || rel.starts_with(&format!("{path}."))
+                    || path.starts_with(&format!("{rel}."))
+            }
+        }
+    })
 }
 
 fn grid_key(path: &str) -> String {
@@ -670,7 +749,13 @@ fn collect_axes(table: &Table, prefix: &str, out: &mut Vec<AxisSpec>) -> Result<
         let looks_reserved = top
             && closest(key, RESERVED_KEYS.iter().copied()).is_some()
             && match value {
-                Value::Array(_) => false,
+                // `zpi = [["a", "b"]]`: groups of axis names, not a list of values
+                Value::Array(items) => {
+                    !items.is_empty()
+                        && items.iter().all(|item| {
+                            matches!(item, Value::Array(names) if names.iter().all(Value::is_str))
+                        })
+                }
                 Value::Table(t) => {
                     !t.is_empty() && t.keys().all(|k| SAMPLE_KEYS.contains(&k.as_str()))
                 }
@@ -892,6 +977,145 @@ fn parse_combine(value: &Value) -> Result<Combine, GridError> {
             format!("must be \"product\" or \"zip\", found {}", describe(other)),
         )),
     }
+}
+
+/// `zip = [["a", "b"], ["c", "d", "e"]]`: groups of two or more axes, each named by its path
+/// as written under `[grid]` or by its name; resolved against the axes by [`group_dims`].
+fn parse_zip(value: &Value) -> Result<Vec<Vec<String>>, GridError> {
+    let example =
+        "e.g. `zip = [[\"arm.links.0.section.width\", \"arm.links.0.section.thickness\"]]`";
+    let Value::Array(groups) = value else {
+        return Err(invalid(
+            "zip",
+            format!(
+                "must be a list of groups, each a list of two or more axes ({example}); found {}",
+                describe(value)
+            ),
+        ));
+    };
+    groups
+        .iter()
+        .enumerate()
+        .map(|(g, group)| {
+            let names = match group {
+                Value::Array(items) => items
+                    .iter()
+                    .map(|item| match item {
+                        Value::String(s) => Ok(s.clone()),
+                        other => Err(other),
+                    })
+                    .collect::<Result<Vec<String>, &Value>>(),
+                other => Err(other),
+            };
+            match names {
+                Ok(names) if names.len() >= 2 => Ok(names),
+                Ok(names) => Err(invalid(
+                    "zip",
+                    format!(
+                        "group {} lists {} ax{}; a group zips two or more axes ({example})",
+                        g + 1,
+                        names.len(),
+                        if names.len() == 1 { "is" } else { "es" }
+                    ),
+                )),
+                Err(found) => Err(invalid(
+                    "zip",
+                    format!(
+                        "group {} must be a list of axis names or paths (strings), found {} \
+                         ({example})",
+                        g + 1,
+                        describe(found)
+                    ),
+                )),
+            }
+        })
+        .collect()
+}
+
+/// The dimensions of a grid with `zip` groups: every axis named by a group (by its path as
+/// written, or else by its name), in at most one group, the axes of a group of equal length; a
+/// group sits where its first axis (in axis order) is, its axes in axis order, and every other
+/// axis is a dimension of its own.
+fn group_dims(axes: &[Axis], groups: &[Vec<String>]) -> Result<Vec<Vec<usize>>, GridError> {
+    let mut group_of: Vec<Option<usize>> = vec![None; axes.len()];
+    for (g, group) in groups.iter().enumerate() {
+        for entry in group {
+            let k = axes
+                .iter()
+                .position(|a| a.path == *entry)
+                .or_else(|| axes.iter().position(|a| a.name == *entry));
+            let Some(k) = k else {
+                let known: Vec<String> = axes
+                    .iter()
+                    .map(|a| format!("`{}` ({})", a.path, a.name))
+                    .collect();
+                let candidates = axes.iter().flat_map(|a| [a.path.as_str(), a.name.as_str()]);
+                let hint = closest(entry, candidates)
+                    .map(|c| format!("did you mean `{c}`? "))
+                    .unwrap_or_default();
+                return Err(invalid(
+                    "zip",
+                    format!(
+                        "group {}: `{entry}` is not an axis of the grid; {hint}axes (path and \
+                         name): {}",
+                        g + 1,
+                        known.join(", ")
+                    ),
+                ));
+            };
+            match group_of[k] {
+                Some(h) if h == g => {
+                    return Err(invalid(
+                        "zip",
+                        format!("group {}: `{entry}` is listed twice", g + 1),
+                    ))
+                }
+                Some(h) => {
+                    return Err(invalid(
+                        "zip",
+                        format!(
+                            "`{entry}` is in groups {} and {}; an axis is zipped in one group",
+                            h + 1,
+                            g + 1
+                        ),
+                    ))
+                }
+                None => group_of[k] = Some(g),
+            }
+        }
+    }
+    for g in 0..groups.len() {
+        let members: Vec<usize> = (0..axes.len())
+            .filter(|&k| group_of[k] == Some(g))
+            .collect();
+        let first = axes[members[0]].values.len();
+        if members.iter().any(|&k| axes[k].values.len() != first) {
+            return Err(GridError::GroupLengths {
+                group: g,
+                lengths: members
+                    .iter()
+                    .map(|&k| (axes[k].path.clone(), axes[k].values.len()))
+                    .collect(),
+            });
+        }
+    }
+    let mut dims: Vec<Vec<usize>> = Vec::new();
+    let mut placed = vec![false; groups.len()];
+    for k in 0..axes.len() {
+        match group_of[k] {
+            None => dims.push(vec![k]),
+            Some(g) if !placed[g] => {
+                placed[g] = true;
+                dims.push(
+                    (k..axes.len())
+                        .filter(|&m| group_of[m] == Some(g))
+                        .collect(),
+                );
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(dims)
 }
 
 fn parse_sample(value: &Value) -> Result<Combine, GridError> {

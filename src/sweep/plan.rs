@@ -2,7 +2,7 @@
 //! point resolves to and what it will cost. It knows nothing of threads, files or pictures.
 
 use super::grid::{
-    apply_point, closest, grid_line, value_as_f64, value_label, Combine, Grid, GridError,
+    apply_point, closest, grid_line, grid_set, value_as_f64, value_label, Combine, Grid, GridError,
 };
 use crate::config::{self, parse_model, Config, ConfigError};
 use crate::simulate::{Scenario, SimError};
@@ -164,10 +164,18 @@ impl Plan {
         let grid_table = base.grid.clone().ok_or_else(|| PlanError::NoGrid {
             origin: origin_s.clone(),
         })?;
-        let grid_error = |source: GridError| PlanError::Grid {
-            origin: origin_s.clone(),
-            line: grid_line(text, source.path()),
-            source,
+        // An error in what a `--set grid...` wrote is the command line's, not the file's.
+        let grid_error = |source: GridError| match grid_set(sets, source.path()) {
+            Some((path, value)) => PlanError::Grid {
+                origin: format!("--set `{path}={value}`"),
+                line: None,
+                source,
+            },
+            None => PlanError::Grid {
+                origin: origin_s.clone(),
+                line: grid_line(text, source.path()),
+                source,
+            },
         };
         let grid = Grid::from_table(&grid_table, &doc).map_err(grid_error)?;
         // Before anything runs: an axis that sets nothing would make every point invalid.
@@ -422,7 +430,7 @@ impl Plan {
             if !self.is_product() {
                 return Err(fail(
                     format!("heatmap.{i}"),
-                    "heatmaps need a product grid (not zip or sample)".into(),
+                    "heatmaps need a product grid (not zip, `zip` groups or sample)".into(),
                 ));
             }
             let others: Vec<usize> = (0..names.len())
@@ -567,6 +575,8 @@ fn check_axis_paths(grid: &Grid, doc: &Table, base_dir: &Path) -> Result<(), Gri
                     }
                 )));
             }
+            // An axis that says again what the file says another way (`I` beside a `section`).
+            Err(e @ ConfigError::Conflict { .. }) => return Err(fail(e.to_string())),
             // A table created on the way where the schema wants a value: the path goes too deep.
             Err(ConfigError::Schema { path, message, .. })
                 if path.segments().len() < written.len() =>
