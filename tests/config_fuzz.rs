@@ -241,6 +241,10 @@ const ODD_KEYS: &[&str] = &[
     "x.y.z",
     "combin",
     "sampel",
+    "zpi",
+    "sectoin",
+    "payload_mas",
+    "thicknes",
     "from",
     "steps",
     "\u{e9}t\u{e9}",
@@ -339,6 +343,13 @@ const GRID_PATHS: &[&str] = &[
     "arm.*.E",
     "arm.g",
     "arm.payload_ratio",
+    "arm.payload_mass",
+    "arm.links.0.section.thickness",
+    "arm.links.*.section.width",
+    "arm.links.1.section.wall",
+    "arm.links.0.section.shape",
+    "arm.links.0.section",
+    "arm.links.0.section.*",
     "arm..E",
     ".vm",
     "vm.",
@@ -364,8 +375,13 @@ const GRID_PATHS: &[&str] = &[
     "",
     "combine",
     "sample",
+    "zip",
     "combin",
     "sampel",
+    "zpi",
+    "grid.trajectory.vm.from",
+    "grid.zip",
+    "grid.arm.links.*.E.steps",
 ];
 
 /// Values of a grid range's `steps`: zero, negative, huge, fractional, not numbers.
@@ -609,6 +625,9 @@ fn sane_grid_axis(rng: &mut SplitMix) -> String {
         ("arm.g", "[0.0, 9.81]"),
         ("arm.links.*.E", "[1e11, 2e11]"),
         ("arm.links.1.I", "[9e-11, 2e-10]"),
+        ("arm.links.0.section.thickness", "[0.002, 0.003]"),
+        ("arm.links.*.section.width", "[0.03, 0.04]"),
+        ("arm.payload_mass", "[0.0, 0.5]"),
         ("arm.joints.*.kf", "[0.0, 0.1]"),
         ("simulation.dt_safety", "[0.1, 0.2]"),
         ("simulation.integrator", "[\"rk4\", \"dopri5\"]"),
@@ -628,6 +647,24 @@ fn sane_grid_axis(rng: &mut SplitMix) -> String {
 
 /// One of the reserved keys of `[grid]`, with good or bad values.
 fn grid_reserved(rng: &mut SplitMix) -> String {
+    if rng.one_in(3) {
+        let zip = rng.pick(&[
+            "[[\"vm\", \"t_acc\"]]",
+            "[[\"trajectory.vm\", \"E\"]]",
+            "[[\"width\", \"thickness\"], [\"vm\", \"t_f\"]]",
+            "[[\"vm\"]]",
+            "[[\"vm\", \"vm\"]]",
+            "[[\"vm\", \"E\"], [\"E\", \"t_acc\"]]",
+            "[[\"nope\", \"vm\"]]",
+            "[[]]",
+            "[]",
+            "[\"vm\", \"E\"]",
+            "[[1, 2]]",
+            "\"vm\"",
+            "{ a = 1 }",
+        ]);
+        return format!("zip = {zip}\n");
+    }
     if rng.one_in(2) {
         let combine = rng.pick(&["\"zip\"", "\"product\"", "\"prodcut\"", "\"\"", "1", "[]"]);
         return format!("combine = {combine}\n");
@@ -919,8 +956,44 @@ fn studies() -> Vec<(String, String)> {
         })
         .collect();
     assert!(!studies.is_empty(), "no sweeps/*.toml to mutate");
+    let mut studies = studies;
+    studies.push(("paper_sections.toml".to_string(), SECTIONS.to_string()));
     studies
 }
+
+/// The paper's study in a designer's terms: links by their sections, the payload in kg, a zip
+/// group crossed with another axis (no shipped study has these yet).
+const SECTIONS: &str = r#"[arm]
+g = 9.81
+payload_mass = 0.25
+[[arm.links]]
+length = 0.5
+E = 2.0e11
+rho = 7800.0
+section = { shape = "rectangle", width = 0.04, thickness = 0.003 }
+modes = 2
+[[arm.links]]
+length = 0.5
+E = 7.0e10
+rho = 2700.0
+section = { shape = "tube", outer_diameter = 0.02, wall = 0.002 }
+modes = 2
+[[arm.joints]]
+kf = 0.1
+[[arm.joints]]
+kf = 0.1
+motor_mass = 0.12
+[trajectory]
+profile = "quintic"
+q_start = [0.0, 0.0]
+q_end = [1.5707963267948966, 1.5707963267948966]
+t_f = 0.6
+[grid]
+zip = [["width", "thickness"]]
+"trajectory.t_f" = [0.6, 1.0]
+"arm.links.0.section.width" = [0.03, 0.04, 0.05]
+"arm.links.0.section.thickness" = [0.002, 0.003, 0.004]
+"#;
 
 /// What came of the loader and of the planner on one input.
 #[derive(Debug, Default)]

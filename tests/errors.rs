@@ -47,12 +47,19 @@ fn without_grid(p: &str) -> String {
 
 #[test]
 fn syntax_error_names_file_line_and_column() {
+    let paper =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps/paper.toml")).unwrap();
+    let line = paper
+        .lines()
+        .position(|l| l.starts_with("t_f = 0.6"))
+        .unwrap()
+        + 1;
     expect(
         "syntax",
         "simulate",
         &|p| p.replace("t_f = 0.6", "t_f = = 0.6"),
         &[],
-        &["syntax.toml, line 59, column 7", "syntax"],
+        &[&format!("syntax.toml, line {line}, column 7"), "syntax"],
     );
 }
 
