@@ -53,6 +53,13 @@ pub fn load(file: &std::path::Path, sets: &[String]) -> Result<Config, Failure> 
     Config::load(file, &parse_sets(sets)?).map_err(Failure::input)
 }
 
+/// A `warning:` line for each thing the config allows but likely does not mean.
+pub fn warn_about(cfg: &Config) {
+    for warning in cfg.warnings() {
+        eprintln!("warning: {warning}");
+    }
+}
+
 pub fn parse_sets(sets: &[String]) -> Result<Vec<(String, String)>, Failure> {
     sets.iter()
         .map(|s| parse_set(s))

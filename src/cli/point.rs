@@ -1,12 +1,13 @@
 //! `sweep simulate` and `sweep modes`: one point of a study, its metrics tables, series,
 //! figures, natural frequencies and Campbell diagram, printed.
 
-use super::{gpu_context, load, Backend, Failure};
+use super::{gpu_context, load, warn_about, Backend, Failure};
 use flexsweep::arm::{modes, Chain};
 use flexsweep::config::Kinematics;
 use flexsweep::metrics::DomainMetric;
 use flexsweep::output;
 use flexsweep::simulate::{domain_of, parse_model, Scenario};
+use flexsweep::trajectory::sig;
 use std::path::PathBuf;
 
 pub fn run_simulate(
@@ -18,6 +19,7 @@ pub fn run_simulate(
     backend: Backend,
 ) -> Result<(), Failure> {
     let cfg = load(file, sets)?;
+    warn_about(&cfg);
     if cfg.grid.is_some() {
         eprintln!("note: the [grid] table is ignored by `simulate` (use `sweep run`)");
     }
@@ -157,8 +159,10 @@ pub fn run_modes(file: &std::path::Path, sets: &[String]) -> Result<(), Failure>
             .map(|w| format!("{w:.3} rad/s ({:.3} Hz)", hz(*w)))
             .collect();
         println!(
-            "  link {} (tip mass {m} kg, tip inertia {j} kg m^2): {}",
+            "  link {} (tip mass {} kg, tip inertia {} kg m^2): {}",
             i + 1,
+            sig(m),
+            sig(j),
             shown.join(", ")
         );
     }

@@ -1,7 +1,7 @@
 //! `sweep run`, `merge`, `slurm` and `validate`: a study's arguments turned into options, the
 //! library's study run, and its summary printed.
 
-use super::{default_out, gpu_context, parse_sets, set_threads, Backend, Failure};
+use super::{default_out, gpu_context, parse_sets, set_threads, warn_about, Backend, Failure};
 use flexsweep::backend::gpu::GpuContext;
 use flexsweep::output::text::sig3;
 use flexsweep::output::{self, progress};
@@ -77,6 +77,7 @@ pub fn study_failure(e: flexsweep::study::StudyRunError) -> Failure {
 pub fn run_sweep(a: RunArgs) -> Result<(), Failure> {
     let file = &a.file;
     let plan = Plan::load(file, &parse_sets(&a.sets)?).map_err(Failure::input)?;
+    warn_about(&plan.base);
     if plan.n_points() > a.max_points && !a.yes {
         return Err(Failure::input(format!(
             "{}: the grid has {} points, more than --max-points {}; pass --yes to run it \
@@ -205,6 +206,7 @@ pub fn run_validate(
     backend: Backend,
 ) -> Result<(), Failure> {
     let plan = Plan::load(file, &parse_sets(sets)?).map_err(Failure::input)?;
+    warn_about(&plan.base);
     if plan.n_points() > max_points && !yes {
         println!(
             "{} points x {} models = {} simulations; more than --max-points {max_points}: \
